@@ -9,10 +9,12 @@ within a slightly inflated radius, and the exact test decides.
 from __future__ import annotations
 
 import functools
+import warnings
 
 import numpy as np
 import scipy.linalg
 import scipy.sparse
+import scipy.sparse.csgraph
 import scipy.sparse.linalg
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
@@ -94,17 +96,77 @@ def laplacian(n_agents: int, pairs: Pairs) -> NDArray[np.float64]:
     return np.diag(A.sum(axis=1)) - A
 
 
-def lambda2(n_agents: int, pairs: Pairs) -> float:
-    """Algebraic connectivity: second-smallest eigenvalue of L (0 when disconnected)."""
+class Lambda2Warm:
+    """Warm start for :func:`lambda2` over a sequence of slowly changing graphs (the logged
+    samples of a run, the ticks of the service): holds the last Fiedler vector."""
+
+    def __init__(self) -> None:
+        self.vector: NDArray[np.float64] | None = None
+        self.iterative = 0  # solves done by LOBPCG
+        self.fallback = 0  # solves that fell back to shift-invert Lanczos
+
+
+#: LOBPCG: residual tolerance, relative to the largest degree, and iteration cap.
+LOBPCG_TOL = 1e-8
+LOBPCG_MAXITER = 400
+
+
+def _sparse_laplacian(n_agents: int, pairs: Pairs) -> tuple[scipy.sparse.csr_matrix, NDArray]:
+    rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    A = scipy.sparse.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_agents,) * 2)
+    deg = np.asarray(A.sum(axis=1)).ravel()
+    return (scipy.sparse.diags(deg) - A).tocsr(), deg
+
+
+def _lambda2_shift_invert(L: scipy.sparse.csr_matrix) -> float:
+    # Shift-invert near zero finds the smallest eigenvalues reliably.
+    w = scipy.sparse.linalg.eigsh(L, k=2, sigma=-1e-3, which="LM", return_eigenvectors=False)
+    return float(max(np.sort(w)[1], 0.0))
+
+
+def lambda2(n_agents: int, pairs: Pairs, warm: Lambda2Warm | None = None) -> float:
+    """Algebraic connectivity: second-smallest eigenvalue of L (0 when disconnected).
+
+    Up to DENSE_LAMBDA2_MAX agents, from the dense Laplacian (LAPACK). Above: 0.0 exactly if
+    the graph has more than one connected component; else the smallest eigenvalue of L on the
+    complement of the constant vector by LOBPCG (Jacobi preconditioner, started from
+    ``warm.vector`` if given, else from a fixed pseudo-random vector), checked by its residual
+    ||L v - λ v|| <= LOBPCG_TOL max degree; a solve that misses the check is redone by
+    shift-invert Lanczos. Both agree with the dense value to about 1e-12 relative (tested).
+    """
     if n_agents < 2:
         return 0.0
     if n_agents <= DENSE_LAMBDA2_MAX:
         w = scipy.linalg.eigvalsh(laplacian(n_agents, pairs), subset_by_index=[1, 1])
         return float(max(w[0], 0.0))
-    rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    A = scipy.sparse.coo_matrix((np.ones(rows.size), (rows, cols)), shape=(n_agents,) * 2).tocsr()
-    L = scipy.sparse.diags(np.asarray(A.sum(axis=1)).ravel()) - A
-    # Shift-invert near zero finds the smallest eigenvalues reliably.
-    w = scipy.sparse.linalg.eigsh(L, k=2, sigma=-1e-3, which="LM", return_eigenvectors=False)
-    return float(max(np.sort(w)[1], 0.0))
+    L, deg = _sparse_laplacian(n_agents, pairs)
+    n_comp, _ = scipy.sparse.csgraph.connected_components(L, directed=False)
+    if n_comp > 1:
+        return 0.0
+    x0 = warm.vector if warm is not None and warm.vector is not None else None
+    if x0 is None or x0.shape != (n_agents,):
+        x0 = np.random.default_rng(0).standard_normal(n_agents)
+    tol = LOBPCG_TOL * float(deg.max())
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # non-convergence is caught by the residual check
+        try:
+            w, V = scipy.sparse.linalg.lobpcg(
+                L, x0[:, None], M=scipy.sparse.diags(1.0 / deg), Y=np.ones((n_agents, 1)),
+                tol=tol, maxiter=LOBPCG_MAXITER, largest=False,
+            )  # fmt: skip
+            lam, v = float(w[0]), V[:, 0]
+            ok = bool(np.isfinite(lam)) and float(np.linalg.norm(L @ v - lam * v)) <= tol * max(
+                1.0, float(np.linalg.norm(v))
+            )
+        except (np.linalg.LinAlgError, ValueError):
+            ok = False
+    if ok:
+        if warm is not None:
+            warm.vector = v / np.linalg.norm(v)
+            warm.iterative += 1
+        return max(lam, 0.0)
+    if warm is not None:
+        warm.vector = None
+        warm.fallback += 1
+    return _lambda2_shift_invert(L)

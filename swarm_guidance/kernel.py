@@ -16,18 +16,21 @@ per step:
   of :func:`mission.sequencing.advance_waypoint` after each step, per-step extremes, and logging
   every ``log_every`` steps into preallocated arrays.
 
-From DIRECT_MAX_AGENTS agents the half list is cut into CHUNKS fixed row ranges, each with its
-own accumulators, added in a fixed order afterwards, so the sums are grouped the same way
-whether the chunks run one after the other or on all cores (numba ``prange``): the result
-does not depend on the number of cores. The loop runs in pieces of about ADAPT_CHUNK_S and
+From DIRECT_MAX_AGENTS agents the half list is cut into CHUNKS row ranges of about equal
+numbers of candidate pairs (re-balanced when the list is rebuilt), each with its own
+accumulators, added in a fixed order afterwards, so the sums are grouped the same way whether
+the chunks run one after the other or on all cores (numba ``prange``): the result does not
+depend on the number of cores. The loop runs in pieces of about ADAPT_CHUNK_S and
 measures itself, using all cores only while that is faster (on a machine shared with other
 work, starting threads at every RK4 stage can cost more than it gains). Small swarms run on one
 core: per stage the work is a few microseconds, less than the cost of starting threads.
 
 The arithmetic follows the reference's: the neighbour test bit for bit; g(r)/r in the same
-order of operations, skipping the exponential only where it cannot change the result; the
-same RK4 and Gram-Schmidt formulas. Sums are added in another order, so results differ from
-the reference by rounding (about 1e-14 m after one second on the thesis scenarios).
+order of operations, with the exponential of :mod:`swarm_guidance.kernel_math` (within 1 ulp
+of numpy's, and vectorised: the pair loop buffers each row's neighbours and evaluates g over
+the buffer in SIMD code); the same RK4 and Gram-Schmidt formulas. Sums are added in another
+order, so results differ from the reference by rounding (about 1e-14 m after one second on
+the thesis scenarios).
 
 λ2 and V are not needed by the dynamics: they are computed after the loop from the logged
 samples (:func:`diagnostics`): compiled, over the cores, with the formulas of
@@ -54,6 +57,7 @@ from swarm_guidance import graph
 from swarm_guidance.control import Controls
 from swarm_guidance.energy import energy
 from swarm_guidance.kernel_cells import half_list, pairs_cells
+from swarm_guidance.kernel_math import exp_neg
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
 from swarm_guidance.simulate import Problem, Trajectory, log_schedule
@@ -85,8 +89,8 @@ PROGRESS_CHUNKS = 200
 
 # Layout of the packed float parameters.
 (P_KC1, P_KP1, P_KO1, P_KD, P_KC2, P_KP2, P_KO2, P_KC3, P_KP3, P_KO3, P_A, P_B, P_C, P_R0,
- P_RSEN, P_UCRS, P_UA, P_UR, P_UQ, P_3D, P_SCHEME, P_SH0, P_SH1, P_SH2, P_SH3, P_CUT,
- P_D2CUT, N_PARAMS) = range(28)  # fmt: skip
+ P_RSEN, P_UCRS, P_UA, P_UR, P_UQ, P_3D, P_SCHEME, P_SH0, P_SH1, P_SH2, P_SH3,
+ N_PARAMS) = range(26)  # fmt: skip
 _SCHEME_CODE = {"none": 0, "post": 1, "pre": 2, "progressive": 3}
 # Layout of the accumulators per agent: F (3), S = sum T_j (3), sum u_j, degree.
 _ACC = 8
@@ -109,26 +113,18 @@ def pack_params(params: ControllerParams) -> tuple[Array, NDArray[np.int64]]:
     are refused, see :func:`check_supported`).
 
     Returns p (N_PARAMS,) float64 (gains, APF a b c r0, r_sen, u_crs, limits, 3D flag, scheme
-    code, pre shares, exponent cut) and idx (8,) int64 (pre priority, progressive order).
+    code, pre shares) and idx (8,) int64 (pre priority, progressive order).
     """
     check_supported(params)
     k, ag, sat = params.gains, params.agent, params.saturation
-    a, b = k.apf_a, params.apf_b
-    # Beyond this exponent b exp(-x) < a 2^-55 / e: a - b exp(-x) rounds to a exactly, so the
-    # exponential is skipped without changing a single bit of g(r) / r.
-    cut = math.log(b / a) + 55.0 * math.log(2.0) + 1.0 if a > 0.0 and b > 0.0 else math.inf
     p = np.zeros(N_PARAMS)
     p[P_KC1 : P_KO3 + 1] = (k.kc1, k.kp1, k.ko1, k.kd, k.kc2, k.kp2, k.ko2, k.kc3, k.kp3, k.ko3)
-    p[P_A], p[P_B], p[P_C], p[P_R0] = a, b, k.apf_c, ag.wingspan
+    p[P_A], p[P_B], p[P_C], p[P_R0] = k.apf_a, params.apf_b, k.apf_c, ag.wingspan
     p[P_RSEN], p[P_UCRS] = ag.sensing_range, ag.cruise_speed
     p[P_UA], p[P_UR], p[P_UQ] = params.limits
     p[P_3D] = 1.0 if params.model == "3d" else 0.0
     p[P_SCHEME] = _SCHEME_CODE[sat.scheme]
     p[P_SH0 : P_SH3 + 1] = sat.shares
-    p[P_CUT] = cut
-    # Squared distance beyond which the exponent exceeds the cut for certain (r > r0 +
-    # sqrt(cut c), with a margin far above rounding): there g(r) / r = a without sqrt or exp.
-    p[P_D2CUT] = (ag.wingspan + math.sqrt(cut * k.apf_c)) ** 2 * (1.0 + 1e-9)
     idx = np.array(sat.priority_index + sat.order_index, dtype=np.int64)
     return p, idx
 
@@ -147,12 +143,21 @@ def _rows(
     i1: int,
     acc: Array,
     c: int,
+    bj: NDArray[np.int64],
+    bd: Array,
 ) -> float:
     """Pair sums of rows i0..i1-1 into acc[c] (zeroed first): for each neighbour pair (i, j),
     F += g(r_ij)/r_ij R_ij (and -= for j), S += T_j, sum u += u_j, degree += 1.
 
     x: (n, 13) stacked state; rows are all j > i (direct) or the half list (start, items),
-    each candidate put to the exact test d2 <= r_sen^2. Returns the smallest neighbour d2.
+    each candidate put to the exact test d2 <= r_sen^2. bj, bd: (n_chunks, n) scratch.
+    Returns the smallest neighbour d2.
+
+    Each row is done in three passes so that the costly part compiles to SIMD code: the
+    neighbours found by the test are written to bj[c] (index) and bd[c] (d2); then
+    g(r)/r = a - b exp(-(sqrt(d2) - r0)^2 / c) is computed over that buffer, in place, without
+    a branch (:func:`swarm_guidance.kernel_math.exp_neg`); then the sums are added in list
+    order.
     """
     n = x.shape[0]
     for i in range(n):
@@ -160,14 +165,15 @@ def _rows(
             acc[c, i, m] = 0.0
     rs = p[P_RSEN]
     rs2 = rs * rs
-    a, b, cc, r0, cut, d2cut = p[P_A], p[P_B], p[P_C], p[P_R0], p[P_CUT], p[P_D2CUT]
+    a, b, cc, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
+    js = bj[c]
+    ds = bd[c]
     md = np.inf
     for i in range(i0, i1):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 12]
-        fx = fy = fz = sx = sy = sz = su = dg = 0.0
         q0 = i + 1 if direct else start[i]
         q1 = n if direct else start[i + 1]
+        cnt = 0
         for q in range(q0, q1):
             j = q if direct else items[q]
             dx = xi - x[j, 0]
@@ -175,32 +181,37 @@ def _rows(
             dz = zi - x[j, 2]
             d2 = dx * dx + dy * dy + dz * dz
             if d2 <= rs2:
-                md = min(md, d2)
-                if d2 > d2cut:
-                    go = a
-                else:
-                    t = math.sqrt(d2) - r0
-                    e = (t * t) / cc
-                    go = a if e > cut else a - b * math.exp(-e)
-                wx = go * dx
-                wy = go * dy
-                wz = go * dz
-                fx += wx
-                fy += wy
-                fz += wz
-                sx += x[j, 3]
-                sy += x[j, 4]
-                sz += x[j, 5]
-                su += x[j, 12]
-                dg += 1.0
-                acc[c, j, 0] -= wx
-                acc[c, j, 1] -= wy
-                acc[c, j, 2] -= wz
-                acc[c, j, 3] += txi
-                acc[c, j, 4] += tyi
-                acc[c, j, 5] += tzi
-                acc[c, j, 6] += ui
-                acc[c, j, 7] += 1.0
+                js[cnt] = j
+                ds[cnt] = d2
+                cnt += 1
+        for k in range(cnt):
+            md = min(md, ds[k])
+        for k in range(cnt):
+            t = math.sqrt(ds[k]) - r0
+            ds[k] = a - b * exp_neg((t * t) / cc)
+        txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 12]
+        fx = fy = fz = sx = sy = sz = su = 0.0
+        for k in range(cnt):
+            j = js[k]
+            go = ds[k]
+            wx = go * (xi - x[j, 0])
+            wy = go * (yi - x[j, 1])
+            wz = go * (zi - x[j, 2])
+            fx += wx
+            fy += wy
+            fz += wz
+            sx += x[j, 3]
+            sy += x[j, 4]
+            sz += x[j, 5]
+            su += x[j, 12]
+            acc[c, j, 0] -= wx
+            acc[c, j, 1] -= wy
+            acc[c, j, 2] -= wz
+            acc[c, j, 3] += txi
+            acc[c, j, 4] += tyi
+            acc[c, j, 5] += tzi
+            acc[c, j, 6] += ui
+            acc[c, j, 7] += 1.0
         acc[c, i, 0] += fx
         acc[c, i, 1] += fy
         acc[c, i, 2] += fz
@@ -208,7 +219,7 @@ def _rows(
         acc[c, i, 4] += sy
         acc[c, i, 5] += sz
         acc[c, i, 6] += su
-        acc[c, i, 7] += dg
+        acc[c, i, 7] += cnt
     return md
 
 
@@ -222,11 +233,13 @@ def _rows_parallel(
     bounds: NDArray[np.int64],
     acc: Array,
     mind: Array,
+    bj: NDArray[np.int64],
+    bd: Array,
 ) -> float:
     """Pair sums on all cores: chunk c = rows bounds[c]..bounds[c+1]-1 into acc[c]."""
     nchunk = bounds.shape[0] - 1
     for c in prange(nchunk):
-        mind[c] = _rows(x, p, start, items, direct, bounds[c], bounds[c + 1], acc, c)
+        mind[c] = _rows(x, p, start, items, direct, bounds[c], bounds[c + 1], acc, c, bj, bd)
     return mind.min()
 
 
@@ -238,7 +251,7 @@ def _given_pairs(x: Array, p: Array, pairs: NDArray[np.int64], acc: Array) -> No
     for i in range(n):
         for m in range(_ACC):
             acc[0, i, m] = 0.0
-    a, b, cc, r0, cut = p[P_A], p[P_B], p[P_C], p[P_R0], p[P_CUT]
+    a, b, cc, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
     for q in range(pairs.shape[0]):
         i = pairs[q, 0]
         j = pairs[q, 1]
@@ -246,8 +259,7 @@ def _given_pairs(x: Array, p: Array, pairs: NDArray[np.int64], acc: Array) -> No
         dy = x[i, 1] - x[j, 1]
         dz = x[i, 2] - x[j, 2]
         t = math.sqrt(dx * dx + dy * dy + dz * dz) - r0
-        e = (t * t) / cc
-        go = a if e > cut else a - b * math.exp(-e)
+        go = a - b * exp_neg((t * t) / cc)
         acc[0, i, 0] += go * dx
         acc[0, i, 1] += go * dy
         acc[0, i, 2] += go * dz
@@ -543,12 +555,19 @@ def _run(
     deg = np.zeros(n)
     acc = np.zeros((nchunk, n, _ACC))
     mind = np.zeros(nchunk)
-    tri = np.zeros(n + 1, dtype=np.int64)
-    for i in range(n):  # row i of all pairs holds n - 1 - i pairs
-        tri[i + 1] = tri[i] + n - 1 - i
-    # Chunks balanced for all pairs and fixed for the run: the grouping of the sums never
-    # depends on when the list is rebuilt, nor on the number of cores.
-    bounds = _balance(tri, nchunk)
+    bj = np.zeros((nchunk, n), dtype=np.int64)
+    bd = np.zeros((nchunk, n))
+    # Chunks of about equal numbers of candidate pairs: of all pairs (direct), else of the
+    # half list, re-balanced at each rebuild. The bounds follow from the list alone, and the
+    # list from the trajectory, so the grouping of the sums does not depend on the number of
+    # cores nor on how the run is cut into calls.
+    if direct or not built:
+        tri = np.zeros(n + 1, dtype=np.int64)
+        for i in range(n):  # row i of all pairs holds n - 1 - i pairs
+            tri[i + 1] = tri[i] + n - 1 - i
+        bounds = _balance(tri, nchunk)
+    else:
+        bounds = _balance(start, nchunk)
     par_agents = parallel and n >= PARALLEL_AGENTS_MIN
     gains = gain_table(n)
     wp = istate[0]
@@ -571,14 +590,15 @@ def _run(
             if not direct and (not built or _moved_too_far(src, Rb, 0.45 * skin)):
                 Rb[:, :] = src[:, 0:3]
                 start, items = half_list(Rb, p[P_RSEN] + skin)
+                bounds = _balance(start, nchunk)
                 built = True
             if parallel:
-                md = _rows_parallel(src, p, start, items, direct, bounds, acc, mind)
+                md = _rows_parallel(src, p, start, items, direct, bounds, acc, mind, bj, bd)
             else:
                 md = np.inf
                 for c in range(nchunk):
                     md = min(md, _rows(src, p, start, items, direct, bounds[c], bounds[c + 1],
-                                       acc, c))  # fmt: skip
+                                       acc, c, bj, bd))  # fmt: skip
             if par_agents:
                 _agents_parallel(src, acc, target, informed, p, idx, gains, ctrl, terms, deg)
             else:
@@ -867,12 +887,13 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
         traj.lambda2[:] = out[:, 4]
         return
     r_sen = params.agent.sensing_range
+    warm = graph.Lambda2Warm()
     for k in range(traj.t.shape[0]):
         state = traj.state_at(k)
         pairs = pairs_cells(state.R, r_sen)
         e = energy(state, targets[k], problem.informed, params, pairs)
         traj.V[k], traj.K_[k], traj.J_H[k], traj.J_F[k], traj.J_T[k] = e.V, e.K, e.J_H, e.J_F, e.J_T
-        traj.lambda2[k] = graph.lambda2(n, pairs) if lambda2 else np.nan
+        traj.lambda2[k] = graph.lambda2(n, pairs, warm) if lambda2 else np.nan
 
 
 def kernel_controls(

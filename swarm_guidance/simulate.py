@@ -202,6 +202,7 @@ def simulate(
     min_d, max_a, max_r, max_q = np.inf, 0.0, 0.0, 0.0
     li = 0
     report_every = max(1, n_steps // 200)
+    warm = graph.Lambda2Warm()
     for step in range(n_steps + 1):
         target = wps[wp]
         c1 = _controls(state, target, problem)
@@ -216,7 +217,7 @@ def simulate(
                 log[k][li] = getattr(state, k)
             for k in ("a", "r", "q", "terms_a", "terms_r", "terms_q"):
                 log[k][li] = getattr(c1, k)
-            log["lambda2"][li] = graph.lambda2(n, c1.pairs)
+            log["lambda2"][li] = graph.lambda2(n, c1.pairs, warm)
             log["V"][li], log["K_"][li], log["J_H"][li] = e.V, e.K, e.J_H
             log["J_F"][li], log["J_T"][li] = e.J_F, e.J_T
             wp_log[li] = wp

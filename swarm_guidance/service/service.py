@@ -164,6 +164,7 @@ class GuidanceService:
         self.last_record: TickRecord | None = None
         self.waypoint_times: list[float] = [math.nan] * config.waypoints_m.shape[0]
         self._ref = config.origin
+        self._lambda2_warm = graph.Lambda2Warm()  # λ2 of one tick starts from the last
 
     # ------------------------------------------------------------------ telemetry in
     def _track(self, sysid: int, now: float) -> VehicleTrack | None:
@@ -331,7 +332,7 @@ class GuidanceService:
             a[act], r[act], q[act] = c.a, c.r, c.q
             ta[act], tr_[act], tq[act] = c.terms_a, c.terms_r, c.terms_q
             deg[act] = c.degree
-            lam2 = graph.lambda2(act.size, c.pairs)
+            lam2 = graph.lambda2(act.size, c.pairs, self._lambda2_warm)
             Vval = energy(sub, target, informed[act], self.params, c.pairs).V
             air = np.array([tracks[k].airspeed_mps for k in act])
             air = np.where(np.isfinite(air), air, u[act])

@@ -61,3 +61,45 @@ def test_tree_search_on_a_large_swarm():
     rng = np.random.default_rng(3)
     R = rng.uniform(0, 600, (3000, 3))
     assert graph.pairs_tree(R, 60.0).tolist() == graph.pairs_direct(R, 60.0).tolist()
+
+
+def _geometric_pairs(n: int, side: float, r: float, seed: int) -> np.ndarray:
+    R = np.random.default_rng(seed).uniform(0.0, side, (n, 3))
+    return graph.pairs_tree(R, r)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_sparse_lambda2_equals_the_dense_value(seed, monkeypatch):
+    """Above DENSE_LAMBDA2_MAX agents λ2 comes from LOBPCG: the same value as LAPACK."""
+    n = 450
+    pairs = _geometric_pairs(n, 200.0, 60.0, seed)
+    sparse = graph.lambda2(n, pairs)
+    monkeypatch.setattr(graph, "DENSE_LAMBDA2_MAX", n)
+    dense = graph.lambda2(n, pairs)
+    assert dense > 0.1
+    assert sparse == pytest.approx(dense, rel=1e-10)
+
+
+def test_sparse_lambda2_warm_start_and_fallback_give_the_same_value(monkeypatch):
+    n = 600
+    pairs = _geometric_pairs(n, 250.0, 60.0, 7)
+    cold = graph.lambda2(n, pairs)
+    warm = graph.Lambda2Warm()
+    first = graph.lambda2(n, pairs, warm)
+    again = graph.lambda2(n, pairs, warm)  # from the converged vector
+    assert warm.iterative == 2
+    assert warm.fallback == 0
+    assert first == pytest.approx(cold, rel=1e-12)
+    assert again == pytest.approx(cold, rel=1e-10)
+    monkeypatch.setattr(graph, "LOBPCG_MAXITER", 1)  # cannot converge: shift-invert instead
+    fb = graph.Lambda2Warm()
+    assert graph.lambda2(n, pairs, fb) == pytest.approx(cold, rel=1e-10)
+    assert fb.fallback == 1
+    assert fb.vector is None
+
+
+def test_sparse_lambda2_of_a_disconnected_graph_is_exactly_zero():
+    n = 500
+    a = _geometric_pairs(n // 2, 100.0, 40.0, 4)
+    pairs = np.concatenate([a, a + n // 2])  # two copies, no edge between them
+    assert graph.lambda2(n, pairs) == 0.0
