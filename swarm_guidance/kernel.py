@@ -7,9 +7,10 @@ per step:
 
 * neighbour search: all pairs for small swarms; for larger ones a half Verlet list built with
   the cell list of :mod:`swarm_guidance.kernel_cells` at radius ``r_sen + skin`` and rebuilt as
-  soon as any agent has moved more than 0.45 skin since the build. At every RK4 stage each
-  listed pair is put to the exact test ``dx*dx + dy*dy + dz*dz <= r_sen*r_sen``, so the
-  neighbour set is the reference's bit for bit; memory is O(n k);
+  soon as any agent has moved more than 0.45 skin since the build, relative to the swarm's mean
+  displacement (pair distances do not change when the whole swarm translates). At every RK4
+  stage each listed pair is put to the exact test ``dx*dx + dy*dy + dz*dz <= r_sen*r_sen``, so
+  the neighbour set is the reference's bit for bit; memory is O(n k);
 * the four terms of a, r, q (spec §3) with the gain function, and every saturation scheme
   (spec §5);
 * RK4 with controls re-evaluated at each stage, Gram-Schmidt after each step, the waypoint rule
@@ -70,7 +71,7 @@ DIRECT_MAX_AGENTS = 64
 #: From this many agents the pair loop is split over the cores (measured: below, one core wins).
 PARALLEL_MIN_AGENTS = 192
 #: From this many agents the per-agent loop is split over the cores too.
-PARALLEL_AGENTS_MIN = 2000
+PARALLEL_AGENTS_MIN = 500
 #: Above this many agents λ2 is not computed by default (NaN in the trajectory).
 LAMBDA2_MAX_AGENTS = 2000
 #: Chunks of the half list (fixed, so that the sums do not depend on the number of cores).
@@ -145,19 +146,21 @@ def _rows(
     c: int,
     bj: NDArray[np.int64],
     bd: Array,
+    rowend: NDArray[np.int64],
 ) -> float:
     """Pair sums of rows i0..i1-1 into acc[c] (zeroed first): for each neighbour pair (i, j),
     F += g(r_ij)/r_ij R_ij (and -= for j), S += T_j, sum u += u_j, degree += 1.
 
     x: (n, 13) stacked state; rows are all j > i (direct) or the half list (start, items),
-    each candidate put to the exact test d2 <= r_sen^2. bj, bd: (n_chunks, n) scratch.
-    Returns the smallest neighbour d2.
+    each candidate put to the exact test d2 <= r_sen^2. bj, bd: scratch as long as the
+    candidate list (all pairs if direct); rowend (n,) scratch. Returns the smallest
+    neighbour d2.
 
-    Each row is done in three passes so that the costly part compiles to SIMD code: the
-    neighbours found by the test are written to bj[c] (index) and bd[c] (d2); then
-    g(r)/r = a - b exp(-(sqrt(d2) - r0)^2 / c) is computed over that buffer, in place, without
-    a branch (:func:`swarm_guidance.kernel_math.exp_neg`); then the sums are added in list
-    order.
+    The chunk is done in three passes so that the costly part compiles to long SIMD loops:
+    the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
+    from the chunk's first candidate position on; then g(r)/r = a - b exp(-(sqrt(d2) - r0)^2
+    / c) is computed over that whole buffer, in place, without a branch
+    (:func:`swarm_guidance.kernel_math.exp_neg`); then the sums are added in list order.
     """
     n = x.shape[0]
     for i in range(n):
@@ -166,34 +169,42 @@ def _rows(
     rs = p[P_RSEN]
     rs2 = rs * rs
     a, b, cc, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
-    js = bj[c]
-    ds = bd[c]
+    # The chunk's slots start at its first candidate's position in the list; views from 0
+    # there, so that no index can be negative (numba then adds no wraparound check).
+    first = i0 * (n - 1) - (i0 * (i0 - 1)) // 2 if direct else start[i0]
+    js = bj[first:]
+    g = bd[first:]
+    w = 0
     md = np.inf
     for i in range(i0, i1):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         q0 = i + 1 if direct else start[i]
         q1 = n if direct else start[i + 1]
-        cnt = 0
         for q in range(q0, q1):
-            j = q if direct else items[q]
+            # Unsigned: numba adds no negative-index wraparound to x[j, .] and acc[c, j, .].
+            j = np.uint64(q if direct else items[q])
             dx = xi - x[j, 0]
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
             d2 = dx * dx + dy * dy + dz * dz
             if d2 <= rs2:
-                js[cnt] = j
-                ds[cnt] = d2
-                cnt += 1
-        for k in range(cnt):
-            md = min(md, ds[k])
-        for k in range(cnt):
-            t = math.sqrt(ds[k]) - r0
-            ds[k] = a - b * exp_neg((t * t) / cc)
+                js[w] = j
+                g[w] = d2
+                w += 1
+                md = d2 if d2 < md else md
+        rowend[i] = w
+    for k in range(w):
+        t = math.sqrt(g[k]) - r0
+        g[k] = a - b * exp_neg((t * t) / cc)
+    k0 = 0
+    for i in range(i0, i1):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
         txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 12]
         fx = fy = fz = sx = sy = sz = su = 0.0
-        for k in range(cnt):
-            j = js[k]
-            go = ds[k]
+        k1 = rowend[i]
+        for k in range(k0, k1):
+            j = np.uint64(js[k])
+            go = g[k]
             wx = go * (xi - x[j, 0])
             wy = go * (yi - x[j, 1])
             wz = go * (zi - x[j, 2])
@@ -219,7 +230,8 @@ def _rows(
         acc[c, i, 4] += sy
         acc[c, i, 5] += sz
         acc[c, i, 6] += su
-        acc[c, i, 7] += cnt
+        acc[c, i, 7] += k1 - k0
+        k0 = k1
     return md
 
 
@@ -235,11 +247,13 @@ def _rows_parallel(
     mind: Array,
     bj: NDArray[np.int64],
     bd: Array,
+    rowend: NDArray[np.int64],
 ) -> float:
     """Pair sums on all cores: chunk c = rows bounds[c]..bounds[c+1]-1 into acc[c]."""
     nchunk = bounds.shape[0] - 1
     for c in prange(nchunk):
-        mind[c] = _rows(x, p, start, items, direct, bounds[c], bounds[c + 1], acc, c, bj, bd)
+        mind[c] = _rows(x, p, start, items, direct, bounds[c], bounds[c + 1], acc, c, bj, bd,
+                        rowend)  # fmt: skip
     return mind.min()
 
 
@@ -446,11 +460,28 @@ def _balance(start: NDArray[np.int64], nchunk: int) -> NDArray[np.int64]:
 
 @njit(cache=True, error_model="numpy")
 def _moved_too_far(x: Array, Rb: Array, limit: float) -> bool:
+    """Whether any agent has moved more than ``limit`` since the list was built at Rb,
+    relative to the swarm's mean displacement.
+
+    Pair separations do not change under a common translation, so the displacements d_i are
+    measured from their mean m: a pair's separation has changed by at most
+    |d_i - m| + |d_j - m| <= 2 limit, less than the skin for limit = 0.45 skin. A swarm
+    flying together then keeps its list for as long as its shape allows.
+    """
+    n = x.shape[0]
+    mx = my = mz = 0.0
+    for i in range(n):
+        mx += x[i, 0] - Rb[i, 0]
+        my += x[i, 1] - Rb[i, 1]
+        mz += x[i, 2] - Rb[i, 2]
+    mx /= n
+    my /= n
+    mz /= n
     lim2 = limit * limit
-    for i in range(x.shape[0]):
-        dx = x[i, 0] - Rb[i, 0]
-        dy = x[i, 1] - Rb[i, 1]
-        dz = x[i, 2] - Rb[i, 2]
+    for i in range(n):
+        dx = x[i, 0] - Rb[i, 0] - mx
+        dy = x[i, 1] - Rb[i, 1] - my
+        dz = x[i, 2] - Rb[i, 2] - mz
         if dx * dx + dy * dy + dz * dz > lim2:
             return True
     return False
@@ -555,8 +586,11 @@ def _run(
     deg = np.zeros(n)
     acc = np.zeros((nchunk, n, _ACC))
     mind = np.zeros(nchunk)
-    bj = np.zeros((nchunk, n), dtype=np.int64)
-    bd = np.zeros((nchunk, n))
+    # Scratch for the pair passes, as long as the candidate list (grown with it).
+    rowend = np.zeros(n, dtype=np.int64)
+    m_all = (n * (n - 1)) // 2 if direct else items.shape[0]
+    bj = np.zeros(m_all, dtype=np.int64)
+    bd = np.zeros(m_all)
     # Chunks of about equal numbers of candidate pairs: of all pairs (direct), else of the
     # half list, re-balanced at each rebuild. The bounds follow from the list alone, and the
     # list from the trajectory, so the grouping of the sums does not depend on the number of
@@ -591,14 +625,18 @@ def _run(
                 Rb[:, :] = src[:, 0:3]
                 start, items = half_list(Rb, p[P_RSEN] + skin)
                 bounds = _balance(start, nchunk)
+                if items.shape[0] > bj.shape[0]:
+                    bj = np.zeros(items.shape[0] + items.shape[0] // 4, dtype=np.int64)
+                    bd = np.zeros(bj.shape[0])
                 built = True
             if parallel:
-                md = _rows_parallel(src, p, start, items, direct, bounds, acc, mind, bj, bd)
+                md = _rows_parallel(src, p, start, items, direct, bounds, acc, mind, bj, bd,
+                                    rowend)  # fmt: skip
             else:
                 md = np.inf
                 for c in range(nchunk):
                     md = min(md, _rows(src, p, start, items, direct, bounds[c], bounds[c + 1],
-                                       acc, c, bj, bd))  # fmt: skip
+                                       acc, c, bj, bd, rowend))  # fmt: skip
             if par_agents:
                 _agents_parallel(src, acc, target, informed, p, idx, gains, ctrl, terms, deg)
             else:
