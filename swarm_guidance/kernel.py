@@ -82,6 +82,9 @@ CHUNKS = 4
 #: slower than one core; this keeps the faster.
 ADAPT_CHUNK_S = 0.2
 REPROBE_EVERY = 8
+#: The longest interval between probes, in pieces (about 6 s): load on a shared machine comes
+#: and goes, and a probe costs about 1 / PROBE_FRACTION of a piece.
+REPROBE_MAX = 32
 PROBE_FRACTION = 8
 #: Verlet skin as a fraction of the sensing range.
 SKIN_FRACTION = 0.05
@@ -151,10 +154,10 @@ def _rows(
     """Pair sums of rows i0..i1-1 into acc[c] (zeroed first): for each neighbour pair (i, j),
     F += g(r_ij)/r_ij R_ij (and -= for j), S += T_j, sum u += u_j, degree += 1.
 
-    x: (n, 13) stacked state; rows are all j > i (direct) or the half list (start, items),
-    each candidate put to the exact test d2 <= r_sen^2. bj, bd: scratch as long as the
-    candidate list (all pairs if direct); rowend (n,) scratch. Returns the smallest
-    neighbour d2.
+    x: (n, 8) packed state (:func:`_pack`: R, T, u, one 64-byte row per agent); rows are
+    all j > i (direct) or the half list (start, items), each candidate put to the exact test
+    d2 <= r_sen^2. bj, bd: scratch as long as the candidate list (all pairs if direct);
+    rowend (n,) scratch. Returns the smallest neighbour d2.
 
     The chunk is done in three passes so that the costly part compiles to long SIMD loops:
     the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
@@ -199,7 +202,7 @@ def _rows(
     k0 = 0
     for i in range(i0, i1):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 12]
+        txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
         fx = fy = fz = sx = sy = sz = su = 0.0
         k1 = rowend[i]
         for k in range(k0, k1):
@@ -214,7 +217,7 @@ def _rows(
             sx += x[j, 3]
             sy += x[j, 4]
             sz += x[j, 5]
-            su += x[j, 12]
+            su += x[j, 6]
             acc[c, j, 0] -= wx
             acc[c, j, 1] -= wy
             acc[c, j, 2] -= wz
@@ -233,6 +236,17 @@ def _rows(
         acc[c, i, 7] += k1 - k0
         k0 = k1
     return md
+
+
+@njit(cache=True, error_model="numpy")
+def _pack(x: Array, xp: Array) -> None:
+    """xp (n, 8) = R, T, u of the stacked state x (n, 13): what the pair passes read, one
+    cache line per agent."""
+    for i in range(x.shape[0]):
+        for m in range(6):
+            xp[i, m] = x[i, m]
+        xp[i, 6] = x[i, 12]
+        xp[i, 7] = 0.0
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -588,6 +602,7 @@ def _run(
     mind = np.zeros(nchunk)
     # Scratch for the pair passes, as long as the candidate list (grown with it).
     rowend = np.zeros(n, dtype=np.int64)
+    xp = np.zeros((n, 8))
     m_all = (n * (n - 1)) // 2 if direct else items.shape[0]
     bj = np.zeros(m_all, dtype=np.int64)
     bd = np.zeros(m_all)
@@ -629,13 +644,14 @@ def _run(
                     bj = np.zeros(items.shape[0] + items.shape[0] // 4, dtype=np.int64)
                     bd = np.zeros(bj.shape[0])
                 built = True
+            _pack(src, xp)
             if parallel:
-                md = _rows_parallel(src, p, start, items, direct, bounds, acc, mind, bj, bd,
+                md = _rows_parallel(xp, p, start, items, direct, bounds, acc, mind, bj, bd,
                                     rowend)  # fmt: skip
             else:
                 md = np.inf
                 for c in range(nchunk):
-                    md = min(md, _rows(src, p, start, items, direct, bounds[c], bounds[c + 1],
+                    md = min(md, _rows(xp, p, start, items, direct, bounds[c], bounds[c + 1],
                                        acc, c, bj, bd, rowend))  # fmt: skip
             if par_agents:
                 _agents_parallel(src, acc, target, informed, p, idx, gains, ctrl, terms, deg)
@@ -687,8 +703,9 @@ class _CoreChooser:
 
     One core is measured first, then all cores in a short probe; the faster is kept, in
     pieces of about ADAPT_CHUNK_S, and the slower is probed again after REPROBE_EVERY pieces,
-    an interval that doubles each time the probe confirms it slower. Probes last about
-    ADAPT_CHUNK_S / PROBE_FRACTION, so a mode that is very slow costs little.
+    an interval that doubles each time the probe confirms it slower, up to REPROBE_MAX.
+    Probes last about ADAPT_CHUNK_S / PROBE_FRACTION, so a mode that is very slow costs
+    little.
     """
 
     def __init__(self, enabled: bool, most: int):
@@ -723,7 +740,7 @@ class _CoreChooser:
         serial, par = self.rate[False], self.rate[True]
         if probe and serial is not None and par is not None:
             slower = (par >= serial) if parallel else (serial > par)
-            self.interval = min(2 * self.interval, 4096) if slower else REPROBE_EVERY
+            self.interval = min(2 * self.interval, REPROBE_MAX) if slower else REPROBE_EVERY
             self.next_probe = self.k + self.interval
         elif not probe:
             self.chunk = max(1, min(round(ADAPT_CHUNK_S / max(per, 1e-9)), self.most))

@@ -121,6 +121,47 @@ class TickRecord:
     vehicle_time_s: Array | None = None  # (n,) each vehicle's time_boot of its last fix
 
 
+@dataclass(frozen=True)
+class Guidance:
+    """One tick's output for the fresh vehicles: the law's controls, λ2 and V of their graph,
+    and the limited setpoints."""
+
+    controls: Controls
+    setpoints: Setpoints
+    lambda2: float
+    V: float
+
+
+def guide(
+    sub: SwarmState,
+    target: Array,
+    informed: NDArray[np.bool_],
+    airspeed_mps: Array,
+    params: ControllerParams,
+    limits: VehicleLimits,
+    *,
+    law: Callable[..., Controls] = compute_controls,
+    warm: graph.Lambda2Warm | None = None,
+) -> Guidance:
+    """The computation of one tick, without any MAVLink: the control law on the fresh
+    vehicles' state, λ2 and V of their graph, and the setpoints within ``limits``; a planar
+    (2D) law holds each aircraft's altitude.
+
+    sub: state of the n fresh vehicles; target (3,) ENU, m; informed (n,); airspeed_mps (n,);
+    law: compute_controls or the kernel's kernel_controls (the same function); warm: the
+    λ2 warm start carried from tick to tick.
+    """
+    c: Controls = law(sub, target, informed, params)
+    lam2 = graph.lambda2(sub.n_agents, c.pairs, warm)
+    Vval = energy(sub, target, informed, params, c.pairs).V
+    sp = compute_setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
+    if params.model == "2d":  # hold each aircraft's altitude in a planar run
+        hold = np.clip(sub.R[:, 2], limits.min_altitude_m, limits.max_altitude_m)
+        flat = np.zeros(sub.n_agents)
+        sp = replace(sp, altitude_m=hold, climb_mps=flat, pitch_rad=flat)
+    return Guidance(c, sp, lam2, Vval)
+
+
 @dataclass
 class ServiceCounters:
     unknown_system: int = 0
@@ -328,21 +369,14 @@ class GuidanceService:
             target = wps[self.waypoint].copy()
             if is2d:
                 target[2] = 0.0  # z plays no part in the planar law
-            c: Controls = self._law(sub, target, informed[act], self.params)
+            air = np.array([tracks[k].airspeed_mps for k in act])
+            air = np.where(np.isfinite(air), air, u[act])
+            g = guide(sub, target, informed[act], air, self.params, self.config.limits,
+                      law=self._law, warm=self._lambda2_warm)  # fmt: skip
+            c, sp, lam2, Vval = g.controls, g.setpoints, g.lambda2, g.V
             a[act], r[act], q[act] = c.a, c.r, c.q
             ta[act], tr_[act], tq[act] = c.terms_a, c.terms_r, c.terms_q
             deg[act] = c.degree
-            lam2 = graph.lambda2(act.size, c.pairs, self._lambda2_warm)
-            Vval = energy(sub, target, informed[act], self.params, c.pairs).V
-            air = np.array([tracks[k].airspeed_mps for k in act])
-            air = np.where(np.isfinite(air), air, u[act])
-            sp = compute_setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, air,
-                                   self.config.limits)  # fmt: skip
-            if is2d:  # hold each aircraft's altitude in a planar run
-                lim = self.config.limits
-                hold = np.clip(sub.R[:, 2], lim.min_altitude_m, lim.max_altitude_m)
-                flat = np.zeros(act.size)
-                sp = replace(sp, altitude_m=hold, climb_mps=flat, pitch_rad=flat)
             bank[act], vcmd[act] = sp.bank_rad, sp.airspeed_mps
             send_start = time.perf_counter()
             commanded[act] = self._send_setpoints(
