@@ -67,8 +67,12 @@ def _report(results: list[suite.Result], warm_s: float, total_s: float, quick: b
         "(λ2 is skipped above 2 000 agents). The dense numpy reference (`simulate` with "
         '`neighbour_method = "dense"`) is run in the same process on the shorter duration '
         "given and scaled linearly; 'vs dense' is its scaled time over the kernel's. Service "
-        "ticks are medians of repeated `kernel_controls` calls on one state, against "
-        '`compute_controls(..., neighbour_method="dense")` on the same state. The 10 000-agent '
+        "ticks follow a simulated swarm at 20 Hz: up to 250 vehicles, the median "
+        "`TickRecord.compute_s` of a `GuidanceService` fed that swarm as MAVLink telemetry "
+        "(state estimate, control law, λ2, V and setpoints; not the MAVLink decode and send), "
+        "against the same service with the dense numpy law; for 1 000 vehicles, more than a "
+        "MAVLink network's 255 systems, the median of that computation alone (`guide`), "
+        "against `guide` with the dense numpy law. The 10 000-agent "
         "case runs in a fresh process; its peak memory is that process's maximum resident set "
         "(Python, numpy, numba and the logs included). The machine is shared: see the load "
         "average above.",
@@ -119,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         done(suite.case_10000(duration=0.5 if q else 10.0))
     if "service" in only:
         for n in (45, 250, 1000):
-            done(suite.case_service(n))
+            done(suite.case_service(n, seconds=1.0 if q else 3.0))
     total = time.perf_counter() - t_start
     out = Path(args.out)
     out.write_text(_report(results, warm, total, q), encoding="utf-8")

@@ -8,6 +8,7 @@ run on a shorter duration, scaled linearly to the full one; the output says so.
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import platform
@@ -22,10 +23,17 @@ from typing import Any
 import numpy as np
 
 from bench.cases import large_swarm, thesis_45
+from swarm_guidance import graph
 from swarm_guidance.control import compute_controls
 from swarm_guidance.kernel import kernel_controls, simulate_fast
 from swarm_guidance.scenario import Scenario
+from swarm_guidance.service.adapters import make_adapter
+from swarm_guidance.service.link import MavLinks
+from swarm_guidance.service.replay import TelemetryReplay
+from swarm_guidance.service.service import GuidanceService, ServiceConfig, guide
+from swarm_guidance.service.setpoints import VehicleLimits
 from swarm_guidance.simulate import simulate
+from swarm_guidance.state import SwarmState
 
 
 @dataclass
@@ -174,20 +182,106 @@ def _per_call(fn: Callable[[], Any], min_time: float = 1.0) -> float:
     return float(np.median(times))
 
 
-def case_service(n_agents: int) -> Result:
-    """The guidance service's compute per tick: kernel_controls on one swarm state."""
-    sc = thesis_45() if n_agents == 45 else large_swarm(n_agents, 1.0, 0.002, 10)
-    st, tgt, inf, prm = sc.initial, sc.waypoints_m[0], sc.informed, sc.params
-    tick = _per_call(lambda: kernel_controls(st, tgt, inf, prm))
-    dense = _per_call(lambda: compute_controls(st, tgt, inf, prm, neighbour_method="dense"),
-                      0.5)  # fmt: skip
-    edge = _per_call(lambda: compute_controls(st, tgt, inf, prm), 0.5)
+#: The service's control rate in the benchmark (its default), Hz.
+SERVICE_RATE_HZ = 20.0
+ORIGIN = (-35.363261, 149.165230, 584.0)
+
+
+def _service_run(n_agents: int, seconds: float) -> tuple[Scenario, list[SwarmState]]:
+    """The swarm states a service would see at SERVICE_RATE_HZ over ``seconds`` of flight."""
+    sc = thesis_45() if n_agents == 45 else large_swarm(n_agents, seconds, 0.002, 25)
+    every = max(1, round(1.0 / (SERVICE_RATE_HZ * sc.dt)))
+    tr = simulate_fast(sc.problem(), sc.initial, sc.dt, seconds, every, lambda2=False)
+    return sc, [tr.state_at(k) for k in range(tr.t.shape[0])]
+
+
+def _guide_ticks(sc: Scenario, states: list[SwarmState], law: Callable[..., Any]) -> np.ndarray:
+    """Wall time of :func:`guide` at each tick (s), with the service's default λ2 rule."""
+    limits, tgt, inf = VehicleLimits(), sc.waypoints_m[0], sc.informed
+    period = 0.0 if sc.n_agents <= graph.DENSE_LAMBDA2_MAX else 1.0
+    warm, last, out = graph.Lambda2Warm(), -np.inf, []
+    for k, st in enumerate(states):
+        t = k / SERVICE_RATE_HZ
+        want = t - last >= period
+        t0 = time.perf_counter()
+        guide(st, tgt, inf, st.u, sc.params, limits, law=law, warm=warm, lambda2=want)
+        out.append(time.perf_counter() - t0)
+        last = t if want else last
+    return np.array(out)
+
+
+def _service_ticks(
+    sc: Scenario, states: list[SwarmState], law: Callable[..., Any] | None = None
+) -> np.ndarray:
+    """TickRecord.compute_s of a GuidanceService fed the states as MAVLink telemetry (system
+    ids 1..n, decoded by pymavlink), one tick per state on a simulated clock: the whole
+    per-tick computation of the service, state estimate to setpoints, without the decode and
+    the send. Its link listens on loopback and has no peer, so nothing is sent anywhere."""
+    ids = list(range(1, sc.n_agents + 1))
+    replay = TelemetryReplay(ids, ORIGIN)
+    config = ServiceConfig(
+        params=sc.params, waypoints_m=sc.waypoints_m, origin=ORIGIN, vehicles=tuple(ids),
+        informed=frozenset(int(k) + 1 for k in np.flatnonzero(sc.informed)),
+        rate_hz=SERVICE_RATE_HZ,
+    )  # fmt: skip
+    links = MavLinks(["udpin:127.0.0.1:0"])
+    clock = [0.0]
+    service = GuidanceService(config, links, make_adapter("ardupilot", "tecs"), lambda: clock[0],
+                              law=law)  # fmt: skip
+    out = []
+    try:
+        for k, st in enumerate(states):
+            clock[0] = k / SERVICE_RATE_HZ
+            for m in replay.messages(st, clock[0]):
+                service.handle(m, clock[0])
+            rec = service.tick()
+            if rec is None or not rec.active.all():
+                raise RuntimeError(f"tick {k}: the service did not take every vehicle")
+            out.append(rec.compute_s)
+    finally:
+        links.close()
+    return np.array(out)
+
+
+def case_service(n_agents: int, seconds: float = 3.0) -> Result:
+    """The guidance service's compute per tick for n vehicles at 20 Hz over ``seconds``.
+
+    Up to MAVLink's 255 systems, the whole tick of a GuidanceService fed by MAVLink telemetry;
+    for 1 000 vehicles (more than one MAVLink network holds) the tick's computation
+    :func:`guide`. Against :func:`guide` with the dense numpy law on the same states."""
+    sc, states = _service_run(n_agents, seconds)
+    dense_law = functools.partial(compute_controls, neighbour_method="dense")
+    kernel_guide = _guide_ticks(sc, states, kernel_controls)  # also loads the kernel
+    kernel_guide = _guide_ticks(sc, states, kernel_controls)
+    ref_states = states if n_agents <= 250 else states[:: max(1, len(states) // 8)]
+    dense_guide = _guide_ticks(sc, ref_states, dense_law)
+    law = _per_call(lambda: kernel_controls(states[-1], sc.waypoints_m[0], sc.informed,
+                                            sc.params), 0.3)  # fmt: skip
+    full = None
+    if n_agents <= 255:
+        full = _service_ticks(sc, states)[1:]  # (the first tick also builds the tracks)
+        full_dense = _service_ticks(sc, states, dense_law)[1:]
+        tick, ref = float(np.median(full)), float(np.median(full_dense))
+        what, ref_note = "service tick", "the same service with the dense numpy law"
+    else:
+        tick, ref = float(np.median(kernel_guide)), float(np.median(dense_guide))
+        what, ref_note = "guide()", "guide() with the dense numpy law, same states"
     limit_ms = 1.0 if n_agents <= 45 else 10.0
     target = {45: "<= 1 ms", 1000: "<= 10 ms"}.get(n_agents, "")
-    r = Result(f"service tick, {n_agents}", n_agents, None, tick, dense,
-               "dense compute_controls per tick, same state", target)  # fmt: skip
+    r = Result(f"service tick, {n_agents}", n_agents, None, tick, ref, ref_note, target)
     r.met = tick * 1e3 <= limit_ms if target else None
-    r.extra["edge_list_reference_ms"] = edge * 1e3
+    r.extra["measured"] = f"median {what} over {len(states)} ticks at {SERVICE_RATE_HZ:g} Hz"
+    if full is not None:
+        r.extra["service_tick_max_ms"] = round(float(np.max(full)) * 1e3, 3)
+    r.extra["guide_median_ms"] = round(float(np.median(kernel_guide)) * 1e3, 3)
+    r.extra["guide_max_ms"] = round(float(np.max(kernel_guide)) * 1e3, 3)
+    r.extra["guide_dense_median_ms"] = round(float(np.median(dense_guide)) * 1e3, 3)
+    r.extra["law_only_ms"] = round(law * 1e3, 3)
+    r.extra["lambda2"] = (
+        "every tick"
+        if n_agents <= graph.DENSE_LAMBDA2_MAX
+        else "once a second (the service's default above 400 vehicles)"
+    )
     return r
 
 
@@ -209,7 +303,7 @@ def machine() -> dict[str, str]:
     except OSError:
         mem = "unknown"
     try:
-        layer = numba.threading_layer()
+        layer: str = numba.threading_layer()
     except ValueError:
         layer = "not initialised"
     return {

@@ -35,10 +35,11 @@ the thesis scenarios).
 
 λ2 and V are not needed by the dynamics: they are computed after the loop from the logged
 samples (:func:`diagnostics`): compiled, over the cores, with the formulas of
-:func:`swarm_guidance.energy.energy` and :func:`swarm_guidance.graph.lambda2` (equal to
-rounding) up to graph.DENSE_LAMBDA2_MAX agents; with those reference functions themselves,
-at their cost, above. λ2 is skipped (NaN) above :data:`LAMBDA2_MAX_AGENTS` agents unless
-asked for, as each sample then costs a sparse eigen-solve.
+:func:`swarm_guidance.energy.energy` (equal to rounding), and λ2 as
+:func:`swarm_guidance.graph.lambda2` computes it (dense up to graph.DENSE_LAMBDA2_MAX agents,
+compiled; sparse above, by that function itself). λ2 is skipped (NaN) above
+:data:`LAMBDA2_MAX_AGENTS` agents unless asked for, as each sample then costs a sparse
+eigen-solve.
 """
 
 from __future__ import annotations
@@ -56,7 +57,6 @@ from numpy.typing import NDArray
 
 from swarm_guidance import graph
 from swarm_guidance.control import Controls
-from swarm_guidance.energy import energy
 from swarm_guidance.kernel_cells import half_list, pairs_cells
 from swarm_guidance.kernel_math import exp_neg
 from swarm_guidance.params import ControllerParams
@@ -576,16 +576,15 @@ def _run(
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], bool]:
     """Steps step0..step1-1 of the run (the last evaluates and logs only, as simulate does).
 
-    x: (n, 13) stacked state at step0, updated in place. istate = (waypoint index, next log
-    row); fstate = (min d2, max |a|, max |r|, max |q|) so far. logs_x (K, n, 13), logs_c
-    (K, n, 3) controls, logs_t (K, n, 3, 4) terms, logs_wp (K,). direct: all pairs, else a
-    half Verlet list with the given skin (m), its rows split into ``nchunk`` chunks of
+    x: (n, 13) stacked state at step0, updated in place. istate = (waypoint index, next log row,
+    half-list builds so far); fstate = (min d2, max |a|, max |r|, max |q|) so far. logs_x (K, n,
+    13), logs_c (K, n, 3) controls, logs_t (K, n, 3, 4) terms, logs_wp (K,). direct: all pairs,
+    else a half Verlet list with the given skin (m), its rows split into ``nchunk`` chunks of
     balanced work with their own accumulators; parallel: the chunks on all cores (and the
-    per-agent loop too from PARALLEL_AGENTS_MIN agents), else one after the other. The sums
-    are the same either way, so the result does not depend on ``parallel``.
-    The half list (start, items), the positions it was built at (Rb, (n, 3), updated in
-    place) and whether it is built carry over from one call to the next; returns the list
-    and the flag.
+    per-agent loop too from PARALLEL_AGENTS_MIN agents), else one after the other. The sums are
+    the same either way, so the result does not depend on ``parallel``. The half list (start,
+    items), the positions it was built at (Rb, (n, 3), updated in place) and whether it is built
+    carry over from one call to the next; returns the list and the flag.
     """
     n = x.shape[0]
     nwp = wps.shape[0]
@@ -639,6 +638,7 @@ def _run(
             if not direct and (not built or _moved_too_far(src, Rb, 0.45 * skin)):
                 Rb[:, :] = src[:, 0:3]
                 start, items = half_list(Rb, p[P_RSEN] + skin)
+                istate[2] += 1
                 bounds = _balance(start, nchunk)
                 if items.shape[0] > bj.shape[0]:
                     bj = np.zeros(items.shape[0] + items.shape[0] // 4, dtype=np.int64)
@@ -787,7 +787,7 @@ def simulate_fast(
     logs_c = np.zeros((n_log, n, 3))
     logs_t = np.zeros((n_log, n, 3, 4))
     logs_wp = np.zeros(n_log, dtype=np.int64)
-    istate = np.zeros(2, dtype=np.int64)
+    istate = np.zeros(3, dtype=np.int64)
     fstate = np.array([np.inf, 0.0, 0.0, 0.0])
     wp_times = np.full(wps.shape[0], np.nan)
     steps = np.asarray(log_steps, dtype=np.int64)
@@ -850,6 +850,7 @@ def simulate_fast(
         max_abs_q_step=float(fstate[3]),
     )
     traj.extra["parallel_step_fraction"] = par_steps / (n_steps + 1)
+    traj.extra["verlet_builds"] = int(istate[2])  # 0: all pairs checked directly
     del logs_x, logs_c, logs_t
     diagnostics(traj, problem, lambda2=(n <= LAMBDA2_MAX_AGENTS) if lambda2 is None else lambda2)
     return traj
@@ -920,12 +921,63 @@ def _diagnostics_dense(
             out[k, 4] = np.nan
 
 
+@njit(cache=True, parallel=True, error_model="numpy")
+def _diagnostics_sparse(
+    R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
+    c0: float, out: Array,
+) -> None:  # fmt: skip
+    """K, J_H, J_F and J_T of every logged sample into out[:, 0:4], the samples spread over
+    the cores; pairs from the cell list (:func:`half_list` at r_sen, the exact test), so
+    memory is O(n k) per core. The formulas of _diagnostics_dense."""
+    n_log, n = u.shape
+    rs = p[P_RSEN]
+    a, b, c, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
+    sc = math.sqrt(c)
+    erf_k = r0 * (math.sqrt(math.pi * c) / 2.0)
+    for k in prange(n_log):
+        su = 0.0
+        suu = 0.0
+        stx = sty = stz = stt = 0.0
+        jt = 0.0
+        for i in range(n):
+            su += u[k, i]
+            suu += u[k, i] * u[k, i]
+            stx += T[k, i, 0]
+            sty += T[k, i, 1]
+            stz += T[k, i, 2]
+            stt += T[k, i, 0] ** 2 + T[k, i, 1] ** 2 + T[k, i, 2] ** 2
+            if informed[i]:
+                ex = R[k, i, 0] - targets[k, 0]
+                ey = R[k, i, 1] - targets[k, 1]
+                ez = R[k, i, 2] - targets[k, 2]
+                jt += ex * ex + ey * ey + ez * ez
+        Rk = np.ascontiguousarray(R[k])
+        start, items = half_list(Rk, rs)
+        jf = 0.0
+        for i in range(n):
+            for q in range(start[i], start[i + 1]):
+                j = items[q]
+                dx = Rk[i, 0] - Rk[j, 0]
+                dy = Rk[i, 1] - Rk[j, 1]
+                dz = Rk[i, 2] - Rk[j, 2]
+                r = math.sqrt(dx * dx + dy * dy + dz * dz)
+                inner = -(c / 2.0) * math.exp(-((r - r0) ** 2) / c) + erf_k * math.erf(
+                    (r - r0) / sc
+                )
+                jf += c0 + (a * r * r / 2.0 - b * inner)
+        out[k, 0] = 0.5 * (n * suu - su * su)
+        out[k, 1] = n * (n - 1) / 2.0 - 0.5 * (stx * stx + sty * sty + stz * stz - stt)
+        out[k, 2] = jf
+        out[k, 3] = 0.5 * jt
+
+
 def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> None:
     """Fill traj.lambda2 (if asked, else NaN) and V, K_, J_H, J_F, J_T at every logged sample.
 
-    Up to graph.DENSE_LAMBDA2_MAX agents this is compiled and spread over the cores (same
-    formulas as energy.energy and graph.lambda2, equal to rounding); above, it calls the
-    reference functions per sample, with pairs from the cell list.
+    Compiled and spread over the cores, with the formulas of energy.energy (equal to
+    rounding): up to graph.DENSE_LAMBDA2_MAX agents with λ2 from a dense Laplacian as
+    graph.lambda2 does; above, over cell-list pairs, and λ2 by graph.lambda2 itself (sparse,
+    warm-started from one sample to the next).
     """
     n = traj.R.shape[1]
     params = problem.params
@@ -941,14 +993,20 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
         traj.V[:] = out[:, 0] + out[:, 1] + out[:, 2] + out[:, 3]
         traj.lambda2[:] = out[:, 4]
         return
-    r_sen = params.agent.sensing_range
+    p, _ = pack_params(params)
+    gn, ag = params.gains, params.agent
+    c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
+    out = np.zeros((traj.t.shape[0], 4))
+    _diagnostics_sparse(traj.R, traj.T, traj.u, targets, problem.informed, p, c0, out)
+    traj.K_[:], traj.J_H[:], traj.J_F[:], traj.J_T[:] = out.T
+    traj.V[:] = out[:, 0] + out[:, 1] + out[:, 2] + out[:, 3]
+    if not lambda2:
+        traj.lambda2[:] = np.nan
+        return
     warm = graph.Lambda2Warm()
     for k in range(traj.t.shape[0]):
-        state = traj.state_at(k)
-        pairs = pairs_cells(state.R, r_sen)
-        e = energy(state, targets[k], problem.informed, params, pairs)
-        traj.V[k], traj.K_[k], traj.J_H[k], traj.J_F[k], traj.J_T[k] = e.V, e.K, e.J_H, e.J_F, e.J_T
-        traj.lambda2[k] = graph.lambda2(n, pairs, warm) if lambda2 else np.nan
+        pairs = pairs_cells(traj.R[k], ag.sensing_range)
+        traj.lambda2[k] = graph.lambda2(n, pairs, warm)
 
 
 def kernel_controls(

@@ -178,6 +178,7 @@ def _serve(args: argparse.Namespace) -> int:
             vehicles=tuple(_ids(args.vehicles, "vehicles")) if args.vehicles else None,
             vehicle=args.vehicle, switch_radius_m=args.switch_radius, limits=limits,
             rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
+            lambda2_period_s=args.lambda2_period,
         )  # fmt: skip
         service = GuidanceService(config, links, make_adapter(args.autopilot, args.strategy),
                                   clock=time.monotonic)  # fmt: skip
@@ -292,6 +293,9 @@ def register(sub: Any) -> None:
     s.add_argument("--model", choices=("2d", "3d"), help="override the scenario's model")
     s.add_argument("--switch-radius", type=float, default=20.0, help="waypoint switch radius, m")
     s.add_argument("--timeout", type=float, default=1.0, help="link timeout, s (default 1)")
+    s.add_argument("--lambda2-period", dest="lambda2_period", type=float, metavar="S",
+                   help="recompute the λ2 diagnostic every S seconds (0: every tick; default: "
+                        "every tick up to 400 vehicles, else once a second)")  # fmt: skip
     s.add_argument("--take-control", action="store_true",
                    help="switch vehicles to GUIDED / OFFBOARD")  # fmt: skip
     s.add_argument("--signing-key", help="file with a MAVLink 2 signing key or passphrase")

@@ -30,7 +30,7 @@ from swarm_guidance.control import Controls, compute_controls
 from swarm_guidance.energy import energy
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.service.adapters import Adapter, VehicleSetpoint
-from swarm_guidance.service.frames import initial_frame
+from swarm_guidance.service.frames import dead_reckon, initial_frame
 from swarm_guidance.service.link import MavLinks
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits, compute_setpoints
 from swarm_guidance.service.telemetry import PositionFix, VehicleTrack
@@ -68,6 +68,11 @@ class ServiceConfig:
     #: auto: the compiled kernel's per-tick law unless the params use the spec §10 extensions;
     #: reference: the numpy law. Both compute the same function (tested).
     engine: str = "auto"
+    #: How often λ2 (a diagnostic, not used by the law) is recomputed, s: 0 every tick; None
+    #: every tick up to graph.DENSE_LAMBDA2_MAX fresh vehicles (a dense solve of a few ms at
+    #: most) and once a second above, where the sparse solve takes about 10 ms per 1 000
+    #: vehicles. It is also recomputed whenever the set of fresh vehicles changes size.
+    lambda2_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if not (1.0 <= self.rate_hz <= 100.0):
@@ -78,6 +83,8 @@ class ServiceConfig:
             raise ValueError("waypoints_m must be (n_waypoints, 3)")
         if self.engine not in ("auto", "kernel", "reference"):
             raise ValueError(f"engine must be auto, kernel or reference, got {self.engine!r}")
+        if self.lambda2_period_s is not None and not (self.lambda2_period_s >= 0.0):
+            raise ValueError(f"lambda2_period_s must be >= 0, got {self.lambda2_period_s}")
         if self.engine == "kernel" and self.params.extensions.active:
             raise ValueError("the kernel implements the thesis law only: use engine reference")
 
@@ -111,7 +118,7 @@ class TickRecord:
     terms_q: Array
     degree: Array
     waypoint_index: int
-    lambda2: float
+    lambda2: float  # the latest λ2 of the fresh vehicles' graph (ServiceConfig.lambda2_period_s)
     V: float
     bank_rad: Array
     airspeed_cmd_mps: Array
@@ -123,8 +130,8 @@ class TickRecord:
 
 @dataclass(frozen=True)
 class Guidance:
-    """One tick's output for the fresh vehicles: the law's controls, λ2 and V of their graph,
-    and the limited setpoints."""
+    """One tick's output for the fresh vehicles: the law's controls, λ2 (NaN if skipped) and V
+    of their graph, and the limited setpoints."""
 
     controls: Controls
     setpoints: Setpoints
@@ -142,6 +149,7 @@ def guide(
     *,
     law: Callable[..., Controls] = compute_controls,
     warm: graph.Lambda2Warm | None = None,
+    lambda2: bool = True,
 ) -> Guidance:
     """The computation of one tick, without any MAVLink: the control law on the fresh
     vehicles' state, λ2 and V of their graph, and the setpoints within ``limits``; a planar
@@ -149,10 +157,10 @@ def guide(
 
     sub: state of the n fresh vehicles; target (3,) ENU, m; informed (n,); airspeed_mps (n,);
     law: compute_controls or the kernel's kernel_controls (the same function); warm: the
-    λ2 warm start carried from tick to tick.
+    λ2 warm start carried from tick to tick; lambda2: False to skip λ2 (NaN).
     """
     c: Controls = law(sub, target, informed, params)
-    lam2 = graph.lambda2(sub.n_agents, c.pairs, warm)
+    lam2 = graph.lambda2(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
     Vval = energy(sub, target, informed, params, c.pairs).V
     sp = compute_setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
     if params.model == "2d":  # hold each aircraft's altitude in a planar run
@@ -183,11 +191,15 @@ class GuidanceService:
         links: MavLinks,
         adapter: Adapter,
         clock: Callable[[], float],
+        *,
+        law: Callable[..., Controls] | None = None,
     ):
         self.config = config
         self.params = config.controller_params()
         self._law: Callable[..., Controls] = compute_controls
-        if config.engine != "reference" and not self.params.extensions.active:
+        if law is not None:  # another implementation of the same law (benchmarks)
+            self._law = law
+        elif config.engine != "reference" and not self.params.extensions.active:
             from swarm_guidance.kernel import kernel_controls
 
             self._law = kernel_controls
@@ -206,6 +218,7 @@ class GuidanceService:
         self.waypoint_times: list[float] = [math.nan] * config.waypoints_m.shape[0]
         self._ref = config.origin
         self._lambda2_warm = graph.Lambda2Warm()  # λ2 of one tick starts from the last
+        self._lambda2 = (0.0, -math.inf, -1)  # last λ2, when, over how many vehicles
 
     # ------------------------------------------------------------------ telemetry in
     def _track(self, sysid: int, now: float) -> VehicleTrack | None:
@@ -318,10 +331,11 @@ class GuidanceService:
         n = len(ids)
         tracks = [self.tracks[s] for s in ids]
         active = np.array([t.fresh(now, self.config.link_timeout_s) for t in tracks])
-        R = np.zeros((n, 3))
-        V = np.zeros((n, 3))
-        for k, tr in enumerate(tracks):
-            R[k], V[k], _ = tr.predicted(now)
+        fixes = [t.fix for t in tracks]
+        R0 = np.array([f.position_m for f in fixes])  # type: ignore[union-attr]
+        V = np.array([f.velocity_mps for f in fixes])  # type: ignore[union-attr]
+        age = np.maximum(0.0, now - np.array([f.received_s for f in fixes]))  # type: ignore[union-attr]
+        R = dead_reckon(R0, V, age)  # as VehicleTrack.predicted, for all at once
         is2d = self.params.model == "2d"
         if is2d:
             V[:, 2] = 0.0
@@ -371,9 +385,15 @@ class GuidanceService:
                 target[2] = 0.0  # z plays no part in the planar law
             air = np.array([tracks[k].airspeed_mps for k in act])
             air = np.where(np.isfinite(air), air, u[act])
+            period = self.config.lambda2_period_s
+            if period is None:
+                period = 0.0 if act.size <= graph.DENSE_LAMBDA2_MAX else 1.0
+            want = now - self._lambda2[1] >= period or act.size != self._lambda2[2]
             g = guide(sub, target, informed[act], air, self.params, self.config.limits,
-                      law=self._law, warm=self._lambda2_warm)  # fmt: skip
-            c, sp, lam2, Vval = g.controls, g.setpoints, g.lambda2, g.V
+                      law=self._law, warm=self._lambda2_warm, lambda2=want)  # fmt: skip
+            if want:
+                self._lambda2 = (g.lambda2, now, act.size)
+            c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
             a[act], r[act], q[act] = c.a, c.r, c.q
             ta[act], tr_[act], tq[act] = c.terms_a, c.terms_r, c.terms_q
             deg[act] = c.degree

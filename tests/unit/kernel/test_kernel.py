@@ -11,7 +11,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from swarm_guidance import graph
 from swarm_guidance.control import compute_controls
+from swarm_guidance.energy import energy
 from swarm_guidance.graph import pairs_direct
 from swarm_guidance.kernel import kernel_controls, simulate_fast
 from swarm_guidance.params import TERMS, AgentParams, ControllerParams, Gains, Saturation
@@ -99,6 +101,27 @@ def test_large_swarm_verlet_list_and_cores_equal_reference(threads, skin_m, sche
                         skin_m=skin_m)  # fmt: skip
     _compare(ref, got)
     assert ref.min_distance_step < 25.0  # a dense swarm: the repulsive APF is active
+    if skin_m is not None:
+        assert got.extra["verlet_builds"] >= 3  # the list was rebuilt during the run
+
+
+def test_large_swarm_diagnostics_equal_the_reference_functions():
+    """Above graph.DENSE_LAMBDA2_MAX agents V and its parts are compiled over cell-list
+    pairs and λ2 is the sparse solve, warm-started: each sample as energy() and lambda2()
+    alone give it."""
+    n = graph.DENSE_LAMBDA2_MAX + 50
+    sc = _compact_3d(n, 60.0)
+    tr = simulate_fast(sc.problem(), sc.initial, sc.dt, 0.3, 25)
+    assert tr.t.shape[0] == 7
+    for k in range(tr.t.shape[0]):
+        st = tr.state_at(k)
+        pairs = pairs_direct(st.R, 60.0)
+        e = energy(st, sc.waypoints_m[tr.waypoint_index[k]], sc.informed, sc.params, pairs)
+        for key, want in (("V", e.V), ("K_", e.K), ("J_H", e.J_H), ("J_F", e.J_F),
+                          ("J_T", e.J_T)):  # fmt: skip
+            assert getattr(tr, key)[k] == pytest.approx(want, rel=1e-9, abs=1e-9)  # as _compare
+        assert tr.lambda2[k] == pytest.approx(graph.lambda2(n, pairs), rel=1e-10)
+    assert tr.lambda2[0] > 0.5  # connected
 
 
 def test_waypoint_switching_and_last_waypoint_time_equal_reference():
