@@ -183,3 +183,61 @@ def test_command_line_runs_on_its_own_local_cluster_with_the_kernel(tmp_path: Pa
     # All five agents see each other at 150 m (λ2 = n), not all at 40 m.
     assert rows[1]["lambda2_end"] == pytest.approx(5.0)
     assert rows[0]["lambda2_end"] < 5.0
+
+
+def test_command_line_sends_the_sweep_to_an_existing_scheduler(tmp_path: Path):
+    """`--scheduler tcp://HOST:PORT`: a cluster started by hand with the `dask scheduler` and
+    `dask worker` commands (as on other hosts, here on 127.0.0.1) runs the sweep; its rows
+    equal those of each scenario run alone."""
+    import json
+    import subprocess
+    import sys
+    import time
+
+    bin_dir = Path(sys.executable).parent
+    sched_file = tmp_path / "scheduler.json"
+    procs = [subprocess.Popen(
+        [str(bin_dir / "dask"), "scheduler", "--host", "127.0.0.1", "--port", "0",
+         "--no-dashboard", "--scheduler-file", str(sched_file)],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )]  # fmt: skip
+    try:
+        deadline = time.monotonic() + 60.0
+        while not sched_file.exists() and time.monotonic() < deadline:
+            time.sleep(0.1)
+        time.sleep(0.2)  # the file is complete once written
+        address = json.loads(sched_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        procs.append(subprocess.Popen(
+            [str(bin_dir / "dask"), "worker", address, "--host", "127.0.0.1", "--nworkers", "1",
+             "--nthreads", "1", "--no-dashboard"],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        ))  # fmt: skip
+        doc = short_sweep({"gains.kc1": [4.0, 6.0]})
+        sweep_file = tmp_path / "s.toml"
+        grid = doc.pop("grid")
+        sweep_file.write_text(
+            "".join(f'{k} = {json.dumps(v)}\n' for k, v in doc.items())
+            + "[grid]\n" + "".join(f'"{k}" = {json.dumps(v)}\n' for k, v in grid.items())
+        )
+        out = tmp_path / "out"
+        done = subprocess.run(
+            [str(bin_dir / "swarm-guidance"), "sweep", str(sweep_file), "--out", str(out),
+             "--scheduler", address, "--quiet"],
+            capture_output=True, text=True, timeout=180,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        rows = read_results(out / "results.parquet")
+        assert [r["status"] for r in rows] == ["ok", "ok"]
+        sweep = sweep_from_dict(short_sweep({"gains.kc1": [4.0, 6.0]}))
+        for row, spec in zip(rows, sweep.runs, strict=True):
+            assert row["run_id"] == spec.run_id
+            assert _same(_stable(row), _stable(run_point(spec)))
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
