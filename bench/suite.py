@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from bench.cases import large_swarm, thesis_45
-from swarm_guidance import graph
+from swarm_guidance import graph, kernel
 from swarm_guidance.control import compute_controls
 from swarm_guidance.kernel import kernel_controls, simulate_fast
 from swarm_guidance.scenario import Scenario
@@ -204,7 +204,9 @@ def _guide_ticks(sc: Scenario, states: list[SwarmState], law: Callable[..., Any]
         t = k / SERVICE_RATE_HZ
         want = t - last >= period
         t0 = time.perf_counter()
-        guide(st, tgt, inf, st.u, sc.params, limits, law=law, warm=warm, lambda2=want)
+        guide(st, tgt, inf, st.u, sc.params, limits, law=law, energy_fn=kernel.kernel_energy,
+              lambda2_fn=kernel.kernel_lambda2, setpoints_fn=kernel.kernel_setpoints, warm=warm,
+              lambda2=want)  # fmt: skip
         out.append(time.perf_counter() - t0)
         last = t if want else last
     return np.array(out)

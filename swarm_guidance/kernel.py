@@ -57,10 +57,12 @@ from numpy.typing import NDArray
 
 from swarm_guidance import graph
 from swarm_guidance.control import Controls
+from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, pairs_cells
 from swarm_guidance.kernel_math import exp_neg
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
+from swarm_guidance.service.setpoints import Setpoints, VehicleLimits
 from swarm_guidance.simulate import Problem, Trajectory, log_schedule
 from swarm_guidance.state import SwarmState
 
@@ -1007,6 +1009,191 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
     for k in range(traj.t.shape[0]):
         pairs = pairs_cells(traj.R[k], ag.sensing_range)
         traj.lambda2[k] = graph.lambda2(n, pairs, warm)
+
+
+@njit(cache=True, error_model="numpy")
+def _energy_pairs(
+    R: Array, T: Array, u: Array, target: Array, informed: NDArray[np.bool_],
+    pairs: NDArray[np.int64], p: Array, c0: float, out: Array,
+) -> None:  # fmt: skip
+    """out (4,) = K, J_H, J_F, J_T of one state over the given pairs (the formulas of
+    energy.energy and _diagnostics_dense)."""
+    n = u.shape[0]
+    a, b, c, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
+    sc = math.sqrt(c)
+    erf_k = r0 * (math.sqrt(math.pi * c) / 2.0)
+    su = suu = stx = sty = stz = stt = jt = 0.0
+    for i in range(n):
+        su += u[i]
+        suu += u[i] * u[i]
+        stx += T[i, 0]
+        sty += T[i, 1]
+        stz += T[i, 2]
+        stt += T[i, 0] ** 2 + T[i, 1] ** 2 + T[i, 2] ** 2
+        if informed[i]:
+            ex = R[i, 0] - target[0]
+            ey = R[i, 1] - target[1]
+            ez = R[i, 2] - target[2]
+            jt += ex * ex + ey * ey + ez * ez
+    jf = 0.0
+    for q in range(pairs.shape[0]):
+        i, j = pairs[q, 0], pairs[q, 1]
+        dx = R[i, 0] - R[j, 0]
+        dy = R[i, 1] - R[j, 1]
+        dz = R[i, 2] - R[j, 2]
+        r = math.sqrt(dx * dx + dy * dy + dz * dz)
+        inner = -(c / 2.0) * math.exp(-((r - r0) ** 2) / c) + erf_k * math.erf((r - r0) / sc)
+        jf += c0 + (a * r * r / 2.0 - b * inner)
+    out[0] = 0.5 * (n * suu - su * su)
+    out[1] = n * (n - 1) / 2.0 - 0.5 * (stx * stx + sty * sty + stz * stz - stt)
+    out[2] = jf
+    out[3] = 0.5 * jt
+
+
+def kernel_energy(
+    state: SwarmState,
+    target_m: Array,
+    informed: NDArray[np.bool_],
+    params: ControllerParams,
+    pairs: graph.Pairs | None = None,
+) -> Energy:
+    """:func:`swarm_guidance.energy.energy` compiled: the same Energy (equal to rounding),
+    for the guidance service's per-tick V."""
+    if pairs is None:
+        pairs = pairs_cells(state.R, params.agent.sensing_range)
+    p, _ = pack_params(params)
+    gn, ag = params.gains, params.agent
+    c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
+    out = np.zeros(4)
+    _energy_pairs(
+        np.ascontiguousarray(state.R, dtype=np.float64),
+        np.ascontiguousarray(state.T, dtype=np.float64),
+        np.ascontiguousarray(state.u, dtype=np.float64),
+        np.ascontiguousarray(target_m, dtype=np.float64),
+        np.ascontiguousarray(informed, dtype=np.bool_),
+        np.ascontiguousarray(pairs, dtype=np.int64), p, c0, out,
+    )  # fmt: skip
+    return Energy(K=float(out[0]), J_H=float(out[1]), J_F=float(out[2]), J_T=float(out[3]))
+
+
+@njit(cache=True, error_model="numpy")
+def _lambda2_dense(n: int, pairs: NDArray[np.int64]) -> float:
+    L = np.zeros((n, n))
+    for q in range(pairs.shape[0]):
+        i, j = pairs[q, 0], pairs[q, 1]
+        L[i, j] -= 1.0
+        L[j, i] -= 1.0
+        L[i, i] += 1.0
+        L[j, j] += 1.0
+    w = np.linalg.eigvalsh(L)
+    return max(w[1], 0.0)
+
+
+def kernel_lambda2(
+    n_agents: int, pairs: graph.Pairs, warm: graph.Lambda2Warm | None = None
+) -> float:
+    """:func:`swarm_guidance.graph.lambda2`, with the dense solve (up to
+    graph.DENSE_LAMBDA2_MAX agents) compiled: the same value to rounding, without Python's
+    overhead on small swarms; above, graph.lambda2 itself."""
+    if n_agents < 2:
+        return 0.0
+    if n_agents > graph.DENSE_LAMBDA2_MAX:
+        return graph.lambda2(n_agents, pairs, warm)
+    return float(_lambda2_dense(n_agents, np.ascontiguousarray(pairs, dtype=np.int64)))
+
+
+@njit(cache=True, error_model="numpy")
+def _setpoints(
+    a: Array, r: Array, q: Array, T: Array, N: Array, B: Array, u: Array, R: Array,
+    air: Array, lim: Array, out: Array, valid: NDArray[np.bool_],
+) -> None:  # fmt: skip
+    """compute_setpoints per vehicle: out (n, 8) = bank, pitch, load, airspeed, climb,
+    altitude, flight path, course; lim = (max_bank_rad, max_load, min_pitch_rad,
+    max_pitch_rad, min_airspeed, max_airspeed, max_climb, max_sink, min_alt, max_alt,
+    lookahead_s)."""
+    g = 9.80665
+    max_bank = min(lim[0], math.acos(1.0 / lim[1]))
+    look = lim[10]
+    for i in range(a.shape[0]):
+        ok = (math.isfinite(a[i]) and math.isfinite(r[i]) and math.isfinite(q[i])
+              and math.isfinite(u[i]) and math.isfinite(air[i]))  # fmt: skip
+        for m in range(3):
+            ok = ok and math.isfinite(T[i, m]) and math.isfinite(N[i, m])
+            ok = ok and math.isfinite(B[i, m]) and math.isfinite(R[i, m])
+        valid[i] = ok
+        if ok:
+            ai, ri, qi, ui, vi = a[i], r[i], q[i], u[i], air[i]
+            tx, ty, tz = T[i, 0], T[i, 1], T[i, 2]
+            nx, ny, nz = N[i, 0], N[i, 1], N[i, 2]
+            bx, by, bz = B[i, 0], B[i, 1], B[i, 2]
+            rz = R[i, 2]
+        else:  # the neutral stand-in of compute_setpoints (never sent)
+            ai = ri = qi = ui = vi = rz = 0.0
+            tx, ty, tz = 1.0, 0.0, 0.0
+            nx, ny, nz = 0.0, 1.0, 0.0
+            bx, by, bz = 0.0, 0.0, 1.0
+        # bank_and_load
+        fx = ai * tx + ui * (ri * nx + qi * bx)
+        fy = ai * ty + ui * (ri * ny + qi * by)
+        fz = ai * tz + ui * (ri * nz + qi * bz) + g
+        ft = fx * tx + fy * ty + fz * tz
+        px, py, pz = fx - ft * tx, fy - ft * ty, fz - ft * tz
+        ux, uy, uz = 0.0 - tz * tx, 0.0 - tz * ty, 1.0 - tz * tz
+        un = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if un > 1e-9:
+            d = max(un, 1e-300)
+            ux, uy, uz = ux / d, uy / d, uz / d
+        else:
+            ux, uy, uz = bx, by, bz
+        rx, ry, rz_ = ty * uz - tz * uy, tz * ux - tx * uz, tx * uy - ty * ux
+        bank = math.atan2(px * rx + py * ry + pz * rz_, px * ux + py * uy + pz * uz)
+        load = math.sqrt(px * px + py * py + pz * pz) / g
+        bank = min(max(bank, -max_bank), max_bank)
+        load = min(max(load, 0.0), lim[1])
+        dtz = ri * nz + qi * bz
+        gamma = math.asin(min(max(tz + dtz * look, -1.0), 1.0))
+        pitch = min(max(gamma, lim[2]), lim[3])
+        speed = min(max(vi + ai * look, lim[4]), lim[5])
+        climb = min(max(ui * math.sin(pitch), -lim[7]), lim[6])
+        alt = min(max(rz + climb * look, lim[8]), lim[9])
+        if rz < lim[8]:
+            climb = max(climb, 0.0)
+        if rz > lim[9]:
+            climb = min(climb, 0.0)
+        cx = tx + (ri * nx + qi * bx) * look
+        cy = ty + (ri * ny + qi * by) * look
+        course = math.atan2(cx, cy)
+        if course < 0.0:
+            course += 2.0 * math.pi
+        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = bank, pitch, load, speed
+        out[i, 4], out[i, 5], out[i, 6], out[i, 7] = climb, alt, gamma, course
+
+
+def kernel_setpoints(
+    a: Array, r: Array, q: Array, T: Array, N: Array, B: Array, u: Array, R: Array,
+    airspeed_mps: Array, limits: VehicleLimits,
+) -> Setpoints:  # fmt: skip
+    """:func:`swarm_guidance.service.setpoints.compute_setpoints` compiled, one vehicle at a
+    time: the same limited Setpoints (equal to rounding, tested), the same validity."""
+    lim = np.array([
+        math.radians(limits.max_bank_deg), limits.max_load_factor,
+        math.radians(limits.min_pitch_deg), math.radians(limits.max_pitch_deg),
+        limits.min_airspeed_mps, limits.max_airspeed_mps, limits.max_climb_mps,
+        limits.max_sink_mps, limits.min_altitude_m, limits.max_altitude_m, limits.lookahead_s,
+    ])  # fmt: skip
+    n = a.shape[0]
+    out = np.zeros((n, 8))
+    valid = np.zeros(n, dtype=np.bool_)
+    f = np.ascontiguousarray
+    _setpoints(f(a, dtype=np.float64), f(r, dtype=np.float64), f(q, dtype=np.float64),
+               f(T, dtype=np.float64), f(N, dtype=np.float64), f(B, dtype=np.float64),
+               f(u, dtype=np.float64), f(R, dtype=np.float64), f(airspeed_mps, dtype=np.float64),
+               lim, out, valid)  # fmt: skip
+    return Setpoints(bank_rad=out[:, 0].copy(), pitch_rad=out[:, 1].copy(),
+                     load_factor=out[:, 2].copy(), airspeed_mps=out[:, 3].copy(),
+                     climb_mps=out[:, 4].copy(), altitude_m=out[:, 5].copy(),
+                     flight_path_rad=out[:, 6].copy(), course_rad=out[:, 7].copy(),
+                     valid=valid)  # fmt: skip
 
 
 def kernel_controls(

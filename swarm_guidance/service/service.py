@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 from mission.sequencing import advance_waypoint
 from swarm_guidance import graph
 from swarm_guidance.control import Controls, compute_controls
-from swarm_guidance.energy import energy
+from swarm_guidance.energy import Energy, energy
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.service.adapters import Adapter, VehicleSetpoint
 from swarm_guidance.service.frames import dead_reckon, initial_frame
@@ -148,6 +148,9 @@ def guide(
     limits: VehicleLimits,
     *,
     law: Callable[..., Controls] = compute_controls,
+    energy_fn: Callable[..., Energy] = energy,
+    lambda2_fn: Callable[..., float] = graph.lambda2,
+    setpoints_fn: Callable[..., Setpoints] = compute_setpoints,
     warm: graph.Lambda2Warm | None = None,
     lambda2: bool = True,
 ) -> Guidance:
@@ -156,13 +159,15 @@ def guide(
     (2D) law holds each aircraft's altitude.
 
     sub: state of the n fresh vehicles; target (3,) ENU, m; informed (n,); airspeed_mps (n,);
-    law: compute_controls or the kernel's kernel_controls (the same function); warm: the
+    law: compute_controls or the kernel's kernel_controls (the same function); energy_fn:
+    energy or kernel_energy, lambda2_fn: graph.lambda2 or kernel_lambda2, setpoints_fn:
+    compute_setpoints or kernel_setpoints (likewise, each tested equal); warm: the
     λ2 warm start carried from tick to tick; lambda2: False to skip λ2 (NaN).
     """
     c: Controls = law(sub, target, informed, params)
-    lam2 = graph.lambda2(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
-    Vval = energy(sub, target, informed, params, c.pairs).V
-    sp = compute_setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
+    lam2 = lambda2_fn(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
+    Vval = energy_fn(sub, target, informed, params, c.pairs).V
+    sp = setpoints_fn(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
     if params.model == "2d":  # hold each aircraft's altitude in a planar run
         hold = np.clip(sub.R[:, 2], limits.min_altitude_m, limits.max_altitude_m)
         flat = np.zeros(sub.n_agents)
@@ -197,12 +202,16 @@ class GuidanceService:
         self.config = config
         self.params = config.controller_params()
         self._law: Callable[..., Controls] = compute_controls
+        self._energy: Callable[..., Energy] = energy
+        self._lambda2_fn: Callable[..., float] = graph.lambda2
+        self._setpoints_fn: Callable[..., Setpoints] = compute_setpoints
+        if config.engine != "reference" and not self.params.extensions.active:
+            from swarm_guidance import kernel
+
+            self._law, self._energy = kernel.kernel_controls, kernel.kernel_energy
+            self._lambda2_fn, self._setpoints_fn = kernel.kernel_lambda2, kernel.kernel_setpoints
         if law is not None:  # another implementation of the same law (benchmarks)
             self._law = law
-        elif config.engine != "reference" and not self.params.extensions.active:
-            from swarm_guidance.kernel import kernel_controls
-
-            self._law = kernel_controls
         self.links = links
         self.adapter = adapter
         self.clock = clock
@@ -390,7 +399,9 @@ class GuidanceService:
                 period = 0.0 if act.size <= graph.DENSE_LAMBDA2_MAX else 1.0
             want = now - self._lambda2[1] >= period or act.size != self._lambda2[2]
             g = guide(sub, target, informed[act], air, self.params, self.config.limits,
-                      law=self._law, warm=self._lambda2_warm, lambda2=want)  # fmt: skip
+                      law=self._law, energy_fn=self._energy, lambda2_fn=self._lambda2_fn,
+                      setpoints_fn=self._setpoints_fn, warm=self._lambda2_warm,
+                      lambda2=want)  # fmt: skip
             if want:
                 self._lambda2 = (g.lambda2, now, act.size)
             c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V

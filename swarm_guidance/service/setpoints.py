@@ -112,17 +112,17 @@ def compute_setpoints(
     T' = r N + q B gives over the lookahead.
     """
     lim = limits
-    inputs = (a, r, q, u, airspeed_mps, T, N, B, R)
-    valid = np.ones(a.shape[0], dtype=bool)
-    for x in inputs:
-        valid &= np.all(np.isfinite(x.reshape(a.shape[0], -1)), axis=1)
-    z = np.zeros(3)
-    sel = valid[:, None]
-    T, N, B, R = (np.where(sel, v, z) for v in (T, N, B, R))
-    T = np.where(sel, T, np.array([1.0, 0.0, 0.0]))
-    N = np.where(sel, N, np.array([0.0, 1.0, 0.0]))
-    B = np.where(sel, B, UP)
-    a, r, q, u, vair = (np.where(valid, v, 0.0) for v in (a, r, q, u, airspeed_mps))
+    n = a.shape[0]
+    cols = [x.reshape(n, -1) for x in (a, r, q, u, airspeed_mps, T, N, B, R)]
+    valid: NDArray[np.bool_] = np.asarray(np.isfinite(np.concatenate(cols, axis=1)).all(axis=1))
+    vair = airspeed_mps
+    if not valid.all():  # a neutral, finite stand-in where an input was not (never sent)
+        sel = valid[:, None]
+        R = np.where(sel, R, 0.0)
+        T = np.where(sel, T, np.array([1.0, 0.0, 0.0]))
+        N = np.where(sel, N, np.array([0.0, 1.0, 0.0]))
+        B = np.where(sel, B, UP)
+        a, r, q, u, vair = (np.where(valid, v, 0.0) for v in (a, r, q, u, airspeed_mps))
 
     bank, load = bank_and_load(a, r, q, T, N, B, u)
     max_bank = math.radians(lim.max_bank_deg)

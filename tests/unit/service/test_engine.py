@@ -5,8 +5,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from swarm_guidance import graph
 from swarm_guidance.control import compute_controls
-from swarm_guidance.kernel import kernel_controls
+from swarm_guidance.energy import energy
+from swarm_guidance.kernel import kernel_controls, kernel_energy, kernel_lambda2
 from swarm_guidance.params import ControllerParams, Extensions, Gains, Saturation
 from swarm_guidance.service.service import ServiceConfig
 from tests.unit.swarm_guidance.test_control import random_state
@@ -34,3 +36,40 @@ def test_the_kernel_is_refused_for_extensions():
     with pytest.raises(ValueError, match="reference"):
         ServiceConfig(params=p, waypoints_m=np.zeros((1, 3)), origin=(0.0, 0.0, 0.0),
                       informed=frozenset({1}), engine="kernel")  # fmt: skip
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 60), st.integers(0, 2**32 - 1))
+def test_kernel_energy_equals_energy(n, seed):
+    rng = np.random.default_rng(seed)
+    s = random_state(n, rng)
+    inf = rng.random(n) < 0.3
+    p = ControllerParams()
+    wp = np.array([200.0, -50.0, 30.0])
+    pairs = compute_controls(s, wp, inf, p).pairs
+    want = energy(s, wp, inf, p, pairs)
+    got = kernel_energy(s, wp, inf, p, pairs)
+    for key in ("K", "J_H", "J_F", "J_T", "V"):
+        assert getattr(got, key) == pytest.approx(getattr(want, key), rel=1e-9, abs=1e-9)
+    v_alone = kernel_energy(s, wp, inf, p).V  # pairs from its own cell list
+    v_want = want.V
+    assert v_alone == pytest.approx(v_want, rel=1e-9, abs=1e-9)
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(2, 80), st.integers(0, 2**32 - 1), st.floats(20.0, 120.0))
+def test_kernel_lambda2_equals_lambda2(n, seed, r_sen):
+    R = np.random.default_rng(seed).uniform(0.0, 150.0, (n, 3))
+    pairs = graph.pairs_direct(R, r_sen)  # connected or not
+    want = graph.lambda2(n, pairs)
+    assert kernel_lambda2(n, pairs) == pytest.approx(want, rel=1e-10, abs=1e-10)
+
+
+def test_kernel_lambda2_hands_large_swarms_to_the_sparse_solver():
+    n = graph.DENSE_LAMBDA2_MAX + 1
+    path = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
+    warm = graph.Lambda2Warm()
+    got = kernel_lambda2(n, path, warm)
+    assert got == pytest.approx(graph.lambda2(n, path), rel=1e-9)
+    assert warm.iterative + warm.fallback == 1
+    assert kernel_lambda2(1, np.empty((0, 2), dtype=np.intp)) == 0.0

@@ -152,3 +152,32 @@ def test_single_frame_transport_equals_the_vectorised_one(a, b):
     got = transport_one((T0[0], N0[0], B0[0]), b[0])
     for w, g_ in zip(want, got, strict=True):
         np.testing.assert_allclose(g_, w[0], atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(1, 40), st.integers(0, 2**32 - 1), st.booleans())
+def test_compiled_setpoints_equal_compute_setpoints(n, seed, spoil):
+    """kernel_setpoints (the service's per-tick path) gives compute_setpoints' Setpoints,
+    limits and validity included; a non-finite input makes that vehicle invalid in both."""
+    from swarm_guidance.kernel import kernel_setpoints
+
+    rng = np.random.default_rng(seed)
+    T0 = rng.normal(size=(n, 3))
+    T0[:, 2] *= 0.3
+    T, N, B = initial_frame(T0 / np.linalg.norm(T0, axis=1, keepdims=True))
+    a, r, q = rng.normal(0, 4, n), rng.normal(0, 0.5, n), rng.normal(0, 0.5, n)
+    u = rng.uniform(8, 25, n)
+    R = rng.uniform(-100, 500, (n, 3))  # below the floor and above the ceiling too
+    air = u + rng.normal(0, 1, n)
+    if spoil:
+        a[rng.integers(n)] = np.nan
+        R[rng.integers(n), 1] = np.inf
+    lim = VehicleLimits(max_bank_deg=float(rng.uniform(20, 70)),
+                        max_load_factor=float(rng.uniform(1.2, 4)))  # fmt: skip
+    want = compute_setpoints(a, r, q, T, N, B, u, R, air, lim)
+    got = kernel_setpoints(a, r, q, T, N, B, u, R, air, lim)
+    np.testing.assert_array_equal(got.valid, want.valid)
+    for key in ("bank_rad", "pitch_rad", "load_factor", "airspeed_mps", "climb_mps",
+                "altitude_m", "flight_path_rad", "course_rad"):  # fmt: skip
+        np.testing.assert_allclose(getattr(got, key), getattr(want, key), rtol=1e-12,
+                                   atol=1e-12, err_msg=key)  # fmt: skip
