@@ -10,6 +10,10 @@ simulated aircraft in lock-step on simulated time. Each :meth:`GuidanceService.t
    with :func:`swarm_guidance.control.compute_controls` — the very function the simulator
    integrates;
 4. turns (a, r, q) into limited setpoints and sends them through the autopilot adapter.
+
+Steps 3 and 4 without any MAVLink are :func:`guide`. With the default engine the law, V, a
+small swarm's λ2 and the setpoints run through their compiled equivalents in
+:mod:`swarm_guidance.kernel` (each tested equal to the numpy function it replaces).
 """
 
 from __future__ import annotations
