@@ -23,14 +23,19 @@ from typing import Any
 import numpy as np
 
 from bench.cases import large_swarm, thesis_45
-from swarm_guidance import graph, kernel
+from swarm_guidance import graph
 from swarm_guidance.control import compute_controls
 from swarm_guidance.kernel import kernel_controls, simulate_fast
 from swarm_guidance.scenario import Scenario
 from swarm_guidance.service.adapters import make_adapter
 from swarm_guidance.service.link import MavLinks
 from swarm_guidance.service.replay import TelemetryReplay
-from swarm_guidance.service.service import GuidanceService, ServiceConfig, guide
+from swarm_guidance.service.service import (
+    GuidanceService,
+    ServiceConfig,
+    compiled_tick_functions,
+    guide,
+)
 from swarm_guidance.service.setpoints import VehicleLimits
 from swarm_guidance.simulate import simulate
 from swarm_guidance.state import SwarmState
@@ -196,17 +201,17 @@ def _service_run(n_agents: int, seconds: float) -> tuple[Scenario, list[SwarmSta
 
 
 def _guide_ticks(sc: Scenario, states: list[SwarmState], law: Callable[..., Any]) -> np.ndarray:
-    """Wall time of :func:`guide` at each tick (s), with the service's default λ2 rule."""
+    """Wall time of :func:`guide` at each tick (s) with the given law and the compiled V, λ2
+    and setpoints, as the service computes them, with its default λ2 rule."""
     limits, tgt, inf = VehicleLimits(), sc.waypoints_m[0], sc.informed
+    fns = replace(compiled_tick_functions(), law=law)
     period = 0.0 if sc.n_agents <= graph.DENSE_LAMBDA2_MAX else 1.0
     warm, last, out = graph.Lambda2Warm(), -np.inf, []
     for k, st in enumerate(states):
         t = k / SERVICE_RATE_HZ
         want = t - last >= period
         t0 = time.perf_counter()
-        guide(st, tgt, inf, st.u, sc.params, limits, law=law, energy_fn=kernel.kernel_energy,
-              lambda2_fn=kernel.kernel_lambda2, setpoints_fn=kernel.kernel_setpoints, warm=warm,
-              lambda2=want)  # fmt: skip
+        guide(st, tgt, inf, st.u, sc.params, limits, fns=fns, warm=warm, lambda2=want)
         out.append(time.perf_counter() - t0)
         last = t if want else last
     return np.array(out)

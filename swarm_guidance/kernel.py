@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 from swarm_guidance import graph
 from swarm_guidance.control import Controls
 from swarm_guidance.energy import Energy
-from swarm_guidance.kernel_cells import half_list, pairs_cells
+from swarm_guidance.kernel_cells import half_list, half_to_pairs, pairs_cells
 from swarm_guidance.kernel_math import exp_neg
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
@@ -858,6 +858,59 @@ def simulate_fast(
     return traj
 
 
+@njit(cache=True, error_model="numpy")
+def _node_parts(
+    R: Array, T: Array, u: Array, target: Array, informed: NDArray[np.bool_], out: Array
+) -> None:
+    """The parts of V that need no pairs, for one state: out[0] = K, out[1] = J_H,
+    out[3] = J_T (the sum identities of energy.energy). R, T (n, 3); u (n,); target (3,)."""
+    n = u.shape[0]
+    su = suu = stx = sty = stz = stt = jt = 0.0
+    for i in range(n):
+        su += u[i]
+        suu += u[i] * u[i]
+        stx += T[i, 0]
+        sty += T[i, 1]
+        stz += T[i, 2]
+        stt += T[i, 0] ** 2 + T[i, 1] ** 2 + T[i, 2] ** 2
+        if informed[i]:
+            ex = R[i, 0] - target[0]
+            ey = R[i, 1] - target[1]
+            ez = R[i, 2] - target[2]
+            jt += ex * ex + ey * ey + ez * ez
+    out[0] = 0.5 * (n * suu - su * su)
+    out[1] = n * (n - 1) / 2.0 - 0.5 * (stx * stx + sty * sty + stz * stz - stt)
+    out[3] = 0.5 * jt
+
+
+@njit(cache=True, error_model="numpy")
+def _pair_energy(r: float, p: Array, c0: float) -> float:
+    """One pair's term of J_F at distance r (potentials.pair_energy)."""
+    a, b, c, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
+    erf_k = r0 * (math.sqrt(math.pi * c) / 2.0)
+    inner = -(c / 2.0) * math.exp(-((r - r0) ** 2) / c) + erf_k * math.erf(
+        (r - r0) / math.sqrt(c)
+    )
+    return c0 + (a * r * r / 2.0 - b * inner)
+
+
+@njit(cache=True, error_model="numpy")
+def _energy_pairs(
+    R: Array, T: Array, u: Array, target: Array, informed: NDArray[np.bool_],
+    pairs: NDArray[np.int64], p: Array, c0: float, out: Array,
+) -> None:  # fmt: skip
+    """out[0:4] = K, J_H, J_F, J_T of one state, J_F over the given (m, 2) pairs."""
+    _node_parts(R, T, u, target, informed, out)
+    jf = 0.0
+    for q in range(pairs.shape[0]):
+        i, j = pairs[q, 0], pairs[q, 1]
+        dx = R[i, 0] - R[j, 0]
+        dy = R[i, 1] - R[j, 1]
+        dz = R[i, 2] - R[j, 2]
+        jf += _pair_energy(math.sqrt(dx * dx + dy * dy + dz * dz), p, c0)
+    out[2] = jf
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _diagnostics_dense(
     R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
@@ -871,26 +924,8 @@ def _diagnostics_dense(
     n_log, n = u.shape
     rs = p[P_RSEN]
     rs2 = rs * rs
-    a, b, c, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
-    sc = math.sqrt(c)
-    erf_k = r0 * (math.sqrt(math.pi * c) / 2.0)
     for k in prange(n_log):
-        su = 0.0
-        suu = 0.0
-        stx = sty = stz = stt = 0.0
-        jt = 0.0
-        for i in range(n):
-            su += u[k, i]
-            suu += u[k, i] * u[k, i]
-            stx += T[k, i, 0]
-            sty += T[k, i, 1]
-            stz += T[k, i, 2]
-            stt += T[k, i, 0] ** 2 + T[k, i, 1] ** 2 + T[k, i, 2] ** 2
-            if informed[i]:
-                ex = R[k, i, 0] - targets[k, 0]
-                ey = R[k, i, 1] - targets[k, 1]
-                ez = R[k, i, 2] - targets[k, 2]
-                jt += ex * ex + ey * ey + ez * ez
+        _node_parts(R[k], T[k], u[k], targets[k], informed, out[k])
         L = np.zeros((n, n)) if want_lambda2 else np.zeros((1, 1))
         jf = 0.0
         for i in range(n):
@@ -900,20 +935,13 @@ def _diagnostics_dense(
                 dz = R[k, i, 2] - R[k, j, 2]
                 d2 = dx * dx + dy * dy + dz * dz
                 if d2 <= rs2:
-                    r = math.sqrt(d2)
-                    inner = -(c / 2.0) * math.exp(-((r - r0) ** 2) / c) + erf_k * math.erf(
-                        (r - r0) / sc
-                    )
-                    jf += c0 + (a * r * r / 2.0 - b * inner)
+                    jf += _pair_energy(math.sqrt(d2), p, c0)
                     if want_lambda2:
                         L[i, j] = -1.0
                         L[j, i] = -1.0
                         L[i, i] += 1.0
                         L[j, j] += 1.0
-        out[k, 0] = 0.5 * (n * suu - su * su)
-        out[k, 1] = n * (n - 1) / 2.0 - 0.5 * (stx * stx + sty * sty + stz * stz - stt)
         out[k, 2] = jf
-        out[k, 3] = 0.5 * jt
         if want_lambda2 and n >= 2:
             w = np.linalg.eigvalsh(L)
             out[k, 4] = max(w[1], 0.0)
@@ -930,47 +958,12 @@ def _diagnostics_sparse(
 ) -> None:  # fmt: skip
     """K, J_H, J_F and J_T of every logged sample into out[:, 0:4], the samples spread over
     the cores; pairs from the cell list (:func:`half_list` at r_sen, the exact test), so
-    memory is O(n k) per core. The formulas of _diagnostics_dense."""
-    n_log, n = u.shape
-    rs = p[P_RSEN]
-    a, b, c, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
-    sc = math.sqrt(c)
-    erf_k = r0 * (math.sqrt(math.pi * c) / 2.0)
-    for k in prange(n_log):
-        su = 0.0
-        suu = 0.0
-        stx = sty = stz = stt = 0.0
-        jt = 0.0
-        for i in range(n):
-            su += u[k, i]
-            suu += u[k, i] * u[k, i]
-            stx += T[k, i, 0]
-            sty += T[k, i, 1]
-            stz += T[k, i, 2]
-            stt += T[k, i, 0] ** 2 + T[k, i, 1] ** 2 + T[k, i, 2] ** 2
-            if informed[i]:
-                ex = R[k, i, 0] - targets[k, 0]
-                ey = R[k, i, 1] - targets[k, 1]
-                ez = R[k, i, 2] - targets[k, 2]
-                jt += ex * ex + ey * ey + ez * ez
+    memory is O(n k) per core."""
+    for k in prange(u.shape[0]):
         Rk = np.ascontiguousarray(R[k])
-        start, items = half_list(Rk, rs)
-        jf = 0.0
-        for i in range(n):
-            for q in range(start[i], start[i + 1]):
-                j = items[q]
-                dx = Rk[i, 0] - Rk[j, 0]
-                dy = Rk[i, 1] - Rk[j, 1]
-                dz = Rk[i, 2] - Rk[j, 2]
-                r = math.sqrt(dx * dx + dy * dy + dz * dz)
-                inner = -(c / 2.0) * math.exp(-((r - r0) ** 2) / c) + erf_k * math.erf(
-                    (r - r0) / sc
-                )
-                jf += c0 + (a * r * r / 2.0 - b * inner)
-        out[k, 0] = 0.5 * (n * suu - su * su)
-        out[k, 1] = n * (n - 1) / 2.0 - 0.5 * (stx * stx + sty * sty + stz * stz - stt)
-        out[k, 2] = jf
-        out[k, 3] = 0.5 * jt
+        start, items = half_list(Rk, p[P_RSEN])
+        _energy_pairs(Rk, T[k], u[k], targets[k], informed, half_to_pairs(start, items), p,
+                      c0, out[k])  # fmt: skip
 
 
 def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> None:
@@ -1009,45 +1002,6 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
     for k in range(traj.t.shape[0]):
         pairs = pairs_cells(traj.R[k], ag.sensing_range)
         traj.lambda2[k] = graph.lambda2(n, pairs, warm)
-
-
-@njit(cache=True, error_model="numpy")
-def _energy_pairs(
-    R: Array, T: Array, u: Array, target: Array, informed: NDArray[np.bool_],
-    pairs: NDArray[np.int64], p: Array, c0: float, out: Array,
-) -> None:  # fmt: skip
-    """out (4,) = K, J_H, J_F, J_T of one state over the given pairs (the formulas of
-    energy.energy and _diagnostics_dense)."""
-    n = u.shape[0]
-    a, b, c, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
-    sc = math.sqrt(c)
-    erf_k = r0 * (math.sqrt(math.pi * c) / 2.0)
-    su = suu = stx = sty = stz = stt = jt = 0.0
-    for i in range(n):
-        su += u[i]
-        suu += u[i] * u[i]
-        stx += T[i, 0]
-        sty += T[i, 1]
-        stz += T[i, 2]
-        stt += T[i, 0] ** 2 + T[i, 1] ** 2 + T[i, 2] ** 2
-        if informed[i]:
-            ex = R[i, 0] - target[0]
-            ey = R[i, 1] - target[1]
-            ez = R[i, 2] - target[2]
-            jt += ex * ex + ey * ey + ez * ez
-    jf = 0.0
-    for q in range(pairs.shape[0]):
-        i, j = pairs[q, 0], pairs[q, 1]
-        dx = R[i, 0] - R[j, 0]
-        dy = R[i, 1] - R[j, 1]
-        dz = R[i, 2] - R[j, 2]
-        r = math.sqrt(dx * dx + dy * dy + dz * dz)
-        inner = -(c / 2.0) * math.exp(-((r - r0) ** 2) / c) + erf_k * math.erf((r - r0) / sc)
-        jf += c0 + (a * r * r / 2.0 - b * inner)
-    out[0] = 0.5 * (n * suu - su * su)
-    out[1] = n * (n - 1) / 2.0 - 0.5 * (stx * stx + sty * sty + stz * stz - stt)
-    out[2] = jf
-    out[3] = 0.5 * jt
 
 
 def kernel_energy(

@@ -134,7 +134,7 @@ def half_list(R: NDArray[np.float64], radius: float) -> tuple[NDArray[np.int64],
 
 
 @njit(cache=True)
-def _half_to_pairs(start: NDArray[np.int64], items: NDArray[np.int64]) -> NDArray[np.int64]:
+def half_to_pairs(start: NDArray[np.int64], items: NDArray[np.int64]) -> NDArray[np.int64]:
     n = start.shape[0] - 1
     out = np.empty((items.shape[0], 2), dtype=np.int64)
     for i in range(n):
@@ -152,4 +152,4 @@ def pairs_cells(R: NDArray[np.float64], r_sen: float) -> graph.Pairs:
     """
     R = np.ascontiguousarray(R, dtype=np.float64)
     start, items = half_list(R, float(r_sen))
-    return _half_to_pairs(start, items).astype(np.intp)
+    return half_to_pairs(start, items).astype(np.intp)

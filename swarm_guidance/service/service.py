@@ -143,6 +143,29 @@ class Guidance:
     V: float
 
 
+@dataclass(frozen=True)
+class TickFunctions:
+    """The four functions of a tick's computation: by default the numpy ones; see
+    :func:`compiled_tick_functions` for their compiled equivalents (each tested equal)."""
+
+    law: Callable[..., Controls] = compute_controls
+    energy: Callable[..., Energy] = energy
+    lambda2: Callable[..., float] = graph.lambda2
+    setpoints: Callable[..., Setpoints] = compute_setpoints
+
+
+NUMPY_TICK = TickFunctions()
+
+
+def compiled_tick_functions() -> TickFunctions:
+    """kernel_controls, kernel_energy, kernel_lambda2 and kernel_setpoints of
+    :mod:`swarm_guidance.kernel`: the thesis law only (no spec §10 extensions)."""
+    from swarm_guidance import kernel
+
+    return TickFunctions(kernel.kernel_controls, kernel.kernel_energy, kernel.kernel_lambda2,
+                         kernel.kernel_setpoints)  # fmt: skip
+
+
 def guide(
     sub: SwarmState,
     target: Array,
@@ -151,10 +174,7 @@ def guide(
     params: ControllerParams,
     limits: VehicleLimits,
     *,
-    law: Callable[..., Controls] = compute_controls,
-    energy_fn: Callable[..., Energy] = energy,
-    lambda2_fn: Callable[..., float] = graph.lambda2,
-    setpoints_fn: Callable[..., Setpoints] = compute_setpoints,
+    fns: TickFunctions = NUMPY_TICK,
     warm: graph.Lambda2Warm | None = None,
     lambda2: bool = True,
 ) -> Guidance:
@@ -163,15 +183,13 @@ def guide(
     (2D) law holds each aircraft's altitude.
 
     sub: state of the n fresh vehicles; target (3,) ENU, m; informed (n,); airspeed_mps (n,);
-    law: compute_controls or the kernel's kernel_controls (the same function); energy_fn:
-    energy or kernel_energy, lambda2_fn: graph.lambda2 or kernel_lambda2, setpoints_fn:
-    compute_setpoints or kernel_setpoints (likewise, each tested equal); warm: the
-    λ2 warm start carried from tick to tick; lambda2: False to skip λ2 (NaN).
+    fns: the numpy functions or their compiled equivalents; warm: the λ2 warm start carried
+    from tick to tick; lambda2: False to skip λ2 (NaN).
     """
-    c: Controls = law(sub, target, informed, params)
-    lam2 = lambda2_fn(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
-    Vval = energy_fn(sub, target, informed, params, c.pairs).V
-    sp = setpoints_fn(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
+    c: Controls = fns.law(sub, target, informed, params)
+    lam2 = fns.lambda2(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
+    Vval = fns.energy(sub, target, informed, params, c.pairs).V
+    sp = fns.setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
     if params.model == "2d":  # hold each aircraft's altitude in a planar run
         hold = np.clip(sub.R[:, 2], limits.min_altitude_m, limits.max_altitude_m)
         flat = np.zeros(sub.n_agents)
@@ -205,17 +223,10 @@ class GuidanceService:
     ):
         self.config = config
         self.params = config.controller_params()
-        self._law: Callable[..., Controls] = compute_controls
-        self._energy: Callable[..., Energy] = energy
-        self._lambda2_fn: Callable[..., float] = graph.lambda2
-        self._setpoints_fn: Callable[..., Setpoints] = compute_setpoints
-        if config.engine != "reference" and not self.params.extensions.active:
-            from swarm_guidance import kernel
-
-            self._law, self._energy = kernel.kernel_controls, kernel.kernel_energy
-            self._lambda2_fn, self._setpoints_fn = kernel.kernel_lambda2, kernel.kernel_setpoints
+        compiled = config.engine != "reference" and not self.params.extensions.active
+        self._fns = compiled_tick_functions() if compiled else NUMPY_TICK
         if law is not None:  # another implementation of the same law (benchmarks)
-            self._law = law
+            self._fns = replace(self._fns, law=law)
         self.links = links
         self.adapter = adapter
         self.clock = clock
@@ -403,9 +414,7 @@ class GuidanceService:
                 period = 0.0 if act.size <= graph.DENSE_LAMBDA2_MAX else 1.0
             want = now - self._lambda2[1] >= period or act.size != self._lambda2[2]
             g = guide(sub, target, informed[act], air, self.params, self.config.limits,
-                      law=self._law, energy_fn=self._energy, lambda2_fn=self._lambda2_fn,
-                      setpoints_fn=self._setpoints_fn, warm=self._lambda2_warm,
-                      lambda2=want)  # fmt: skip
+                      fns=self._fns, warm=self._lambda2_warm, lambda2=want)  # fmt: skip
             if want:
                 self._lambda2 = (g.lambda2, now, act.size)
             c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
