@@ -56,7 +56,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from swarm_guidance import graph
-from swarm_guidance.control import Controls
+from swarm_guidance.control import Controls, finite_obstacles
 from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, half_to_pairs, pairs_cells
 from swarm_guidance.kernel_math import exp_neg
@@ -454,6 +454,59 @@ def _agents_parallel(
     for k in prange(blocks):
         _agent_range(k * n // blocks, (k + 1) * n // blocks, x, acc, target, informed, p, idx,
                      gains, ctrl, terms, deg)  # fmt: skip
+
+
+@njit(cache=True, error_model="numpy")
+def _obstacles(
+    x: Array, obs: Array, p: Array, idx: NDArray[np.int64], deg: Array, ctrl: Array,
+    terms: Array,
+) -> None:  # fmt: skip
+    """Add the obstacles' repulsion to the APF terms of every agent and saturate again
+    (control.compute_controls with obstacles_m): for each obstacle o with d2 <= r_sen^2,
+    min(g(r_io), 0) Rhat_io into Fo_i, and terms[i, :, 1] += -kp*_i Fo_i . (T_i, N_i, B_i)
+    with kp*_i scaled by the gain function at degree L_ii + M_i and swarm size N + m.
+
+    obs: (m, 3) finite, ENU m; deg (n,) L_ii; ctrl (n, 3) and terms (n, 3, 4) as _agents
+    left them. Agents with no obstacle in range are left exactly as they were. O(n m): the
+    obstacles are the few aircraft not under command.
+    """
+    n, m = x.shape[0], obs.shape[0]
+    rs = p[P_RSEN]
+    rs2 = rs * rs
+    a, b, cc, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
+    kp1, kp2, kp3 = p[P_KP1], p[P_KP2], p[P_KP3]
+    ua, ur, uq = p[P_UA], p[P_UR], p[P_UQ]
+    ntot = n + m
+    for i in range(n):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        fx = fy = fz = 0.0
+        cnt = 0
+        for o in range(m):
+            dx = xi - obs[o, 0]
+            dy = yi - obs[o, 1]
+            dz = zi - obs[o, 2]
+            d2 = dx * dx + dy * dy + dz * dz
+            if d2 <= rs2:
+                cnt += 1
+                t = math.sqrt(d2) - r0
+                go = a - b * exp_neg((t * t) / cc)
+                if go < 0.0:  # repulsion only
+                    fx += go * dx
+                    fy += go * dy
+                    fz += go * dz
+        if cnt == 0:
+            continue
+        so = (1.0 - (deg[i] + cnt) / (ntot + 1.0)) / (ntot - 1.0)
+        terms[i, 0, 1] += -kp1 * so * (fx * x[i, 3] + fy * x[i, 4] + fz * x[i, 5])
+        terms[i, 1, 1] += -kp2 * so * (fx * x[i, 6] + fy * x[i, 7] + fz * x[i, 8])
+        t0 = terms[i, 0]
+        t1 = terms[i, 1]
+        ctrl[i, 0] = _saturate(t0[0], t0[1], t0[2], t0[3], ua, p, idx)
+        ctrl[i, 1] = _saturate(t1[0], t1[1], t1[2], t1[3], ur, p, idx)
+        if p[P_3D] != 0.0:
+            terms[i, 2, 1] += -kp3 * so * (fx * x[i, 9] + fy * x[i, 10] + fz * x[i, 11])
+            t2 = terms[i, 2]
+            ctrl[i, 2] = _saturate(t2[0], t2[1], t2[2], t2[3], uq, p, idx)
 
 
 # --------------------------------------------------------------------------- the RK4 loop
@@ -1157,12 +1210,15 @@ def kernel_controls(
     params: ControllerParams,
     pairs: graph.Pairs | None = None,
     neighbour_method: Literal["auto", "direct", "tree", "dense"] = "auto",
+    obstacles_m: Array | None = None,
 ) -> Controls:
     """:func:`swarm_guidance.control.compute_controls` through the compiled kernel.
 
     Same inputs and the same :class:`Controls` (a, r, q (n,), terms (n, 4) each, pairs
     (n_pairs, 2) sorted, degree (n,)); for the guidance service's per-tick computation.
     ``neighbour_method`` is accepted for compatibility: every method gives the same pairs.
+    ``obstacles_m``: None or (m, 3) positions, ENU m, of aircraft not under command, repelling
+    only, as in compute_controls (rows with a non-finite coordinate are ignored).
     """
     if neighbour_method not in ("auto", "direct", "tree", "dense"):
         raise ValueError(f"unknown neighbour method {neighbour_method!r}")
@@ -1179,6 +1235,10 @@ def kernel_controls(
     inf = np.ascontiguousarray(informed, dtype=np.bool_)
     _given_pairs(x, p, np.ascontiguousarray(pairs, dtype=np.int64), acc)
     _agents(x, acc, target, inf, p, idx, gain_table(n), ctrl, terms, deg)
+    if obstacles_m is not None:
+        obs = finite_obstacles(obstacles_m)
+        if obs.shape[0] > 0:
+            _obstacles(x, obs, p, idx, deg, ctrl, terms)
     return Controls(
         a=ctrl[:, 0].copy(), r=ctrl[:, 1].copy(), q=ctrl[:, 2].copy(),
         terms_a=terms[:, 0].copy(), terms_r=terms[:, 1].copy(), terms_q=terms[:, 2].copy(),
