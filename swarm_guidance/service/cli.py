@@ -48,14 +48,17 @@ def _ids(text: str, name: str) -> list[int]:
 
 
 def _limits(args: argparse.Namespace) -> Any:
+    """The VehicleLimits fields given on the command line (see :func:`_limit_options`, whose
+    dest names are the field names), and the VehicleLimits class to build them with."""
+    from dataclasses import fields
+
     from swarm_guidance.service.setpoints import VehicleLimits
 
     kw = {}
-    for key in ("max_bank_deg", "min_airspeed_mps", "max_airspeed_mps", "min_altitude_m",
-                "max_altitude_m"):  # fmt: skip
-        v = getattr(args, key, None)
+    for f in fields(VehicleLimits):
+        v = getattr(args, f.name, None)
         if v is not None:
-            kw[key] = v
+            kw[f.name] = v
     return kw, VehicleLimits
 
 
@@ -272,6 +275,15 @@ def _limit_options(p: argparse.ArgumentParser) -> None:
                    help="altitude floor above the origin, m")  # fmt: skip
     p.add_argument("--max-altitude", dest="max_altitude_m", type=float,
                    help="altitude ceiling above the origin, m")  # fmt: skip
+    p.add_argument("--max-pitch-deg", dest="max_pitch_deg", type=float,
+                   help="pitch limit, nose up, deg (> 0)")  # fmt: skip
+    p.add_argument("--min-pitch-deg", dest="min_pitch_deg", type=float,
+                   help="pitch limit, nose down, deg (< 0)")  # fmt: skip
+    p.add_argument("--max-climb", dest="max_climb_mps", type=float, help="climb rate limit, m/s")
+    p.add_argument("--max-sink", dest="max_sink_mps", type=float,
+                   help="sink rate limit, m/s (> 0)")  # fmt: skip
+    p.add_argument("--max-load-factor", dest="max_load_factor", type=float,
+                   help="load factor limit, g (>= 1); also caps the bank")  # fmt: skip
 
 
 def register(sub: Any) -> None:

@@ -45,9 +45,11 @@ class VehicleLimits:
 
     def __post_init__(self) -> None:
         checks = [
+            (all(math.isfinite(v) for v in self.__dict__.values()), "every limit must be finite"),
             (0 < self.max_bank_deg < 90, "max_bank_deg must be in (0, 90)"),
             (self.max_load_factor >= 1.0, "max_load_factor must be >= 1"),
             (self.min_pitch_deg < 0 < self.max_pitch_deg, "pitch limits must straddle 0"),
+            (self.min_pitch_deg > -90 and self.max_pitch_deg < 90, "pitch limits within ±90°"),
             (0 < self.min_airspeed_mps < self.max_airspeed_mps, "airspeed limits out of order"),
             (self.max_climb_mps > 0 and self.max_sink_mps > 0, "climb / sink must be > 0"),
             (self.min_altitude_m < self.max_altitude_m, "altitude limits out of order"),
@@ -56,6 +58,11 @@ class VehicleLimits:
         for ok, msg in checks:
             if not ok:
                 raise ParameterError(f"vehicle limits: {msg}")
+
+    def bank_limit_rad(self) -> float:
+        """The bank limit, rad: max_bank_deg, or the bank of a level turn at the load-factor
+        limit (n = 1 / cos(bank)) if that is tighter."""
+        return min(math.radians(self.max_bank_deg), math.acos(1.0 / self.max_load_factor))
 
     def yaw_rate_limit(self, speed_mps: float) -> float:
         """Ur = g tan(bank_max) / u: the yaw rate a level turn at the bank limit gives."""
@@ -125,9 +132,7 @@ def compute_setpoints(
         a, r, q, u, vair = (np.where(valid, v, 0.0) for v in (a, r, q, u, airspeed_mps))
 
     bank, load = bank_and_load(a, r, q, T, N, B, u)
-    max_bank = math.radians(lim.max_bank_deg)
-    # A load-factor limit caps the bank of a level turn too: n = 1 / cos(bank).
-    max_bank = min(max_bank, math.acos(1.0 / lim.max_load_factor))
+    max_bank = lim.bank_limit_rad()  # the load-factor limit caps a level turn's bank too
     bank = np.clip(bank, -max_bank, max_bank)
     load = np.clip(load, 0.0, lim.max_load_factor)
 

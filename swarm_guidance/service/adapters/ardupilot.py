@@ -9,6 +9,10 @@ well above 1 Hz. Strategies:
 - ``tecs``: roll by SET_ATTITUDE_TARGET (mask 198), airspeed by COMMAND_INT
   MAV_CMD_GUIDED_CHANGE_SPEED, altitude by the altitude-only SET_POSITION_TARGET_GLOBAL_INT, so
   the autopilot's energy controller keeps pitch and throttle.
+
+Every field sent is within ``limits`` after every correction (see
+:mod:`swarm_guidance.service.adapters.base`); with the attitude strategy the airspeed floor of
+:class:`AttitudeStrategy` acts too, since the autopilot then protects neither speed nor altitude.
 """
 
 from __future__ import annotations
@@ -22,7 +26,9 @@ from swarm_guidance.service.adapters.base import (
     AttitudeStrategy,
     VehicleSetpoint,
     euler_to_quaternion,
+    within_limits,
 )
+from swarm_guidance.service.setpoints import VehicleLimits
 
 MASK_ROLL = 198
 MASK_ROLL_PITCH = 196
@@ -42,6 +48,7 @@ class ArduPlaneAdapter:
 
     strategy: str = "attitude"
     attitude: AttitudeStrategy = field(default_factory=AttitudeStrategy)
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
     #: Seconds between GUIDED_CHANGE_SPEED commands (acknowledged commands; not every tick).
     speed_period_s: float = 0.5
     #: Smallest airspeed change worth a new GUIDED_CHANGE_SPEED, m/s.
@@ -57,17 +64,19 @@ class ArduPlaneAdapter:
     def setpoint_messages(self, target_system: int, sp: VehicleSetpoint, now_s: float) -> list[Any]:
         if not sp.finite():
             return []
-        out: list[Any] = []
+        t_ms = int(now_s * 1000) & 0xFFFFFFFF
         if self.strategy == "attitude":
-            q = euler_to_quaternion(sp.bank_rad, self.attitude.pitch(sp), sp.yaw_rad)
-            out.append(mav.MAVLink_set_attitude_target_message(
-                int(now_s * 1000) & 0xFFFFFFFF, target_system, 1, MASK_ROLL_PITCH_THROTTLE, q,
-                0.0, 0.0, 0.0, self.attitude.throttle(sp)))  # fmt: skip
-            return out
+            c = self.attitude.command(sp, self.limits)
+            q = euler_to_quaternion(c.roll_rad, c.pitch_rad, sp.yaw_rad)
+            return [mav.MAVLink_set_attitude_target_message(
+                t_ms, target_system, 1, MASK_ROLL_PITCH_THROTTLE, q, 0.0, 0.0, 0.0,
+                c.thrust)]  # fmt: skip
+        sp = within_limits(sp, self.limits)
         q = euler_to_quaternion(sp.bank_rad, 0.0, sp.yaw_rad)
-        out.append(mav.MAVLink_set_attitude_target_message(
-            int(now_s * 1000) & 0xFFFFFFFF, target_system, 1, MASK_ROLL, q, 0.0, 0.0, 0.0,
-            0.0))  # fmt: skip
+        # thrust is ignored under mask 198; send the least the strategy allows all the same
+        out: list[Any] = [mav.MAVLink_set_attitude_target_message(
+            t_ms, target_system, 1, MASK_ROLL, q, 0.0, 0.0, 0.0,
+            self.attitude.min_throttle)]  # fmt: skip
         if self._speed_due(target_system, sp.airspeed_mps, now_s):
             out.append(
                 mav.MAVLink_command_int_message(
@@ -77,9 +86,9 @@ class ArduPlaneAdapter:
             )  # fmt: skip
             self._last_speed[target_system] = (now_s, sp.airspeed_mps)
         out.append(mav.MAVLink_set_position_target_global_int_message(
-            int(now_s * 1000) & 0xFFFFFFFF, target_system, 1, mav.MAV_FRAME_GLOBAL_INT,
-            MASK_ALTITUDE_ONLY, 0, 0, float(sp.origin_alt_m + sp.altitude_m), 0.0, 0.0, 0.0,
-            0.0, 0.0, 0.0, 0.0, 0.0))  # fmt: skip
+            t_ms, target_system, 1, mav.MAV_FRAME_GLOBAL_INT, MASK_ALTITUDE_ONLY, 0, 0,
+            float(sp.origin_alt_m + sp.altitude_m), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+            0.0))  # fmt: skip
         return out
 
     def _speed_due(self, target_system: int, airspeed: float, now_s: float) -> bool:

@@ -3,6 +3,9 @@
 Fixed-wing offboard takes SET_ATTITUDE_TARGET with a quaternion and thrust (body rates
 ignored, type_mask 7). PX4 needs the setpoint stream (>= 2 Hz) running before it accepts the
 switch into OFFBOARD, and leaves OFFBOARD after COM_OF_LOSS_T (1 s) without setpoints.
+
+Attitude and thrust come from :class:`AttitudeStrategy`, within ``limits`` after every
+correction and with its airspeed floor: PX4 holds no speed of its own here.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from swarm_guidance.service.adapters.base import (
     VehicleSetpoint,
     euler_to_quaternion,
 )
+from swarm_guidance.service.setpoints import VehicleLimits
 
 MASK_ATTITUDE_THRUST = 1 | 2 | 4  # ignore roll, pitch and yaw body rates
 #: PX4 custom mode: main mode in bits 16-23, sub mode in bits 24-31.
@@ -33,15 +37,17 @@ def px4_custom_mode(main: int, sub: int = 0) -> int:
 @dataclass
 class PX4Adapter:
     attitude: AttitudeStrategy = field(default_factory=AttitudeStrategy)
+    limits: VehicleLimits = field(default_factory=VehicleLimits)
     name: str = "px4"
 
     def setpoint_messages(self, target_system: int, sp: VehicleSetpoint, now_s: float) -> list[Any]:
         if not sp.finite():
             return []
-        q = euler_to_quaternion(sp.bank_rad, self.attitude.pitch(sp), sp.yaw_rad)
+        c = self.attitude.command(sp, self.limits)
+        q = euler_to_quaternion(c.roll_rad, c.pitch_rad, sp.yaw_rad)
         return [mav.MAVLink_set_attitude_target_message(
             int(now_s * 1000) & 0xFFFFFFFF, target_system, 1, MASK_ATTITUDE_THRUST, q, 0.0, 0.0,
-            0.0, self.attitude.throttle(sp))]  # fmt: skip
+            0.0, c.thrust)]  # fmt: skip
 
     def take_control_messages(self, target_system: int) -> list[Any]:
         return [_set_mode(target_system, MAIN_OFFBOARD, 0)]

@@ -114,3 +114,23 @@ def test_ardupilot_modes_and_non_finite_setpoints():
         make_adapter("px4", "tecs")
     with pytest.raises(ValueError, match="unknown autopilot"):
         make_adapter("inav")
+
+
+def test_make_adapter_passes_the_limits_and_the_trims():
+    from swarm_guidance.errors import ParameterError
+    from swarm_guidance.service.setpoints import VehicleLimits
+
+    lim = VehicleLimits(max_bank_deg=30.0, max_altitude_m=150.0)
+    a = make_adapter("ardupilot", "tecs", limits=lim, trim_pitch_deg=8.5, trim_throttle=0.55)
+    assert a.limits is lim
+    assert (a.attitude.trim_pitch_deg, a.attitude.trim_throttle) == (8.5, 0.55)
+    assert make_adapter("px4", limits=lim).limits is lim
+    assert make_adapter("px4").limits == VehicleLimits()  # the default limits
+    with pytest.raises(ParameterError, match="throttle range"):
+        AttitudeStrategy(min_throttle=0.6, max_throttle=0.4)
+    with pytest.raises(ParameterError, match="finite"):
+        AttitudeStrategy(trim_pitch_deg=float("nan"))
+    with pytest.raises(ParameterError, match="within ±90"):
+        VehicleLimits(max_pitch_deg=95.0)
+    with pytest.raises(ParameterError, match="finite"):
+        VehicleLimits(max_altitude_m=float("inf"))
