@@ -16,7 +16,14 @@ project's ``flight.md``):
   the mode changes; any mode change clears every override;
 - AUTO flies the uploaded mission (item 0 is home, as in ArduPilot) and, after its last item,
   returns to launch (RTL: loiter about home);
-- disarmed, the motor stops; disarming in flight is refused unless forced (param2 21196).
+- disarmed, the motor stops; disarming in flight is refused unless forced (param2 21196);
+- :meth:`Autopilot.failsafe` stands in for ArduPlane's failsafes: a mode change announced by
+  a CRITICAL status text.
+
+What the autopilot has to tell its ground stations (status texts, mission items reached) it
+hands as :data:`Notice` values to every queue taken with :meth:`Autopilot.subscribe`: one per
+MAVLink link, so each link sends every notice once, as ArduPilot sends each text on every
+channel.
 
 Times are simulated seconds (the clock of the :class:`FlightSim`), so expiries scale with the
 simulation speed-up as they do in SITL.
@@ -25,6 +32,7 @@ simulation speed-up as they do in SITL.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -32,6 +40,7 @@ import numpy as np
 import pymap3d
 
 from flight_sim.control import G
+from flight_sim.errors import ConfigError
 from flight_sim.sim import FlightSim
 
 # ArduPlane mode numbers.
@@ -47,6 +56,9 @@ MODE_NAMES = {
 
 # MAV_RESULT.
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+
+# MAV_SEVERITY, for status texts.
+SEVERITY_EMERGENCY, SEVERITY_CRITICAL, SEVERITY_WARNING, SEVERITY_INFO = 0, 2, 4, 6
 
 # MAV_CMD ids used here.
 CMD_NAV_WAYPOINT = 16
@@ -161,6 +173,28 @@ class Counters:
 
 
 @dataclass(frozen=True)
+class StatusText:
+    """A text for the ground stations (STATUSTEXT), with its MAV_SEVERITY number."""
+
+    text: str
+    severity: int = SEVERITY_INFO
+
+
+@dataclass(frozen=True)
+class ItemReached:
+    """Mission item ``seq`` was reached (MISSION_ITEM_REACHED)."""
+
+    seq: int
+
+
+Notice = StatusText | ItemReached
+"""What the autopilot tells every ground station, in the order it happened."""
+
+NOTICE_QUEUE_LEN = 32
+"""Notices a subscriber's queue holds; older ones are dropped from a link that is not read."""
+
+
+@dataclass(frozen=True)
 class NavItem:
     """A mission item as AUTO flies it: ``command``, ENU east/north/up (m) and ``params``."""
 
@@ -211,12 +245,11 @@ class Autopilot:
         self.loiter_direction = 1.0
         self.mission: list[NavItem] = []
         self.mission_seq = 0
-        self.reached_seq: int | None = None
         self._leg_start_en = (0.0, 0.0)
         self._loiter_start_s: float | None = None
         self._loiter_turn_angle = 0.0
         self._last_bearing: float | None = None
-        self.status_text: list[str] = []
+        self._subscribers: list[deque[Notice]] = []
         self._crash_reported = False
 
     # ----------------------------------------------------------------------------- helpers
@@ -229,8 +262,24 @@ class Autopilot:
         p = self.sim.pos_enu_m()[self.index]
         return (float(p[0]), float(p[1])), float(p[2])
 
-    def _say(self, text: str) -> None:
-        self.status_text.append(text)
+    # ----------------------------------------------------------------------------- notices
+    def subscribe(self, maxlen: int = NOTICE_QUEUE_LEN) -> deque[Notice]:
+        """A new queue that receives every notice from now on (each link takes its own and
+        pops from its left). It keeps the ``maxlen`` newest."""
+        queue: deque[Notice] = deque(maxlen=maxlen)
+        self._subscribers.append(queue)
+        return queue
+
+    def unsubscribe(self, queue: deque[Notice]) -> None:
+        """Stop filling ``queue`` (a link that closes)."""
+        self._subscribers = [q for q in self._subscribers if q is not queue]
+
+    def _notify(self, notice: Notice) -> None:
+        for queue in self._subscribers:
+            queue.append(notice)
+
+    def _say(self, text: str, severity: int = SEVERITY_INFO) -> None:
+        self._notify(StatusText(text, severity))
 
     def to_enu(
         self, lat_deg: float, lon_deg: float, alt_m: float, frame: int
@@ -276,6 +325,22 @@ class Autopilot:
         self.mode = mode
         self._apply()
         return ACCEPTED
+
+    def failsafe(self, mode: int, reason: str) -> int:
+        """A failsafe fired (radio, ground-station or battery loss, as ArduPlane's would):
+        switch to ``mode`` (usually RTL) and say so in a CRITICAL status text, e.g.
+        "Failsafe: GCS, changing mode to RTL". Returns the mode change's MAV_RESULT (AUTO
+        without a mission fails, and the text says so).
+
+        Raises:
+            ConfigError: ``mode`` is not one of the modes flown here.
+        """
+        if mode not in MODE_NAMES:
+            raise ConfigError(f"failsafe: unknown mode {mode}")
+        result = self.set_mode(mode)
+        change = "changing" if result == ACCEPTED else "cannot change"
+        self._say(f"Failsafe: {reason}, {change} mode to {MODE_NAMES[mode]}", SEVERITY_CRITICAL)
+        return result
 
     def loiter_about(
         self, en_m: tuple[float, float], up_m: float, radius_m: float, direction: float
@@ -426,7 +491,7 @@ class Autopilot:
         self._last_bearing = None
 
     def _advance(self, en: tuple[float, float]) -> None:
-        self.reached_seq = self.mission_seq
+        self._notify(ItemReached(self.mission_seq))
         self._leg_start_en = self.mission[self.mission_seq].en_m
         self.mission_seq += 1
         self._start_item()
@@ -473,7 +538,8 @@ class Autopilot:
             if self.armed or not self._crash_reported:
                 self._crash_reported = True
                 self.armed = False
-                self._say("Crash: disarming")
+                # ArduPlane's crash detection speaks at EMERGENCY ("Crash detected").
+                self._say("Crash: disarming", SEVERITY_EMERGENCY)
             return
         if self.mode == GUIDED:
             expired = any(

@@ -4,9 +4,14 @@
     mavproxy.py --master udpout:127.0.0.1:5760          # aircraft 1 (system id 1)
 
 Aircraft i (system id i + 1) listens on 127.0.0.1:(BASE + 10 i); it answers the address it last
-heard from and also streams to every ``--out udp:HOST:PORT``. They start airborne on rings about
-home (the thesis's initial configuration), each circling its ring in LOITER, or from a scenario
-file's initial state.
+heard from and also streams to every ``--out udp:HOST:PORT``. With ``--gcs PORT`` it also has a
+ground-station link on 127.0.0.1:(PORT + 10 i), as ArduPlane SITL has a second serial port: the
+same autopilot, its own stream rates. They start airborne on rings about home (the thesis's
+initial configuration), each circling its ring in LOITER, or from a scenario file's initial
+state.
+
+    flight-sim --count 6 --gcs 5762          # second links on 5762 + 10 i, SITL's SERIAL1 ports
+    mavproxy.py --master udpout:127.0.0.1:5762          # a pilot on aircraft 1's second link
 """
 
 from __future__ import annotations
@@ -77,6 +82,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rate", type=float, default=120.0, help="FDM and controller rate, Hz")
     ap.add_argument("--base-port", type=int, default=5760, help="UDP port of aircraft 1")
     ap.add_argument("--out", action="append", default=[], help="udp:HOST:PORT, repeatable")
+    ap.add_argument(
+        "--gcs",
+        type=int,
+        metavar="PORT",
+        help="ground-station links: aircraft i's ground-station link is PORT + 10 i",
+    )
     ap.add_argument("--stream-rate", type=float, default=10.0, help="telemetry rate, Hz")
     ap.add_argument("--ring-counts", help="aircraft per ring, e.g. 5,10")
     ap.add_argument("--ring-radii", help="ring radii, m, e.g. 60,100")
@@ -177,6 +188,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             speedup=speedup,
             io_divider=max(1, round(args.rate / 60.0)),
             armed=not args.disarmed,
+            gcs_base_port=args.gcs,
         )
         runner = SwarmRunner(sim, config)
     except (FlightSimError, OSError) as exc:
@@ -185,10 +197,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         runner.start_on_rings(start, launch_height_m=args.launch)
         n = sim.n_aircraft
+        gcs = ""
+        if args.gcs is not None:
+            gcs = f", ground-station links on {args.gcs}..{args.gcs + 10 * (n - 1)}"
         print(
             f"flight-sim: {n} x {args.aircraft} about {home[0]:.6f},{home[1]:.6f},{home[2]:.1f}; "
             f"aircraft 1..{n} on udp 127.0.0.1:{args.base_port}..{args.base_port + 10 * (n - 1)}"
-            f" (step 10); speedup {args.speedup}",
+            f" (step 10){gcs}; speedup {args.speedup}",
             flush=True,
         )
 

@@ -6,6 +6,12 @@ only ones in the simulator that touch pymavlink. It owns a UDP socket bound to
 aircraft's :class:`~flight_sim.autopilot.Autopilot` and streams telemetry to the address it
 last heard from and to every extra ``outs`` address.
 
+An aircraft may have several endpoints (ArduPlane's serial ports: the companion's link and a
+ground station's), all on the one autopilot. Each has its own socket, peer, stream rates and
+packet sequence; each sends every HEARTBEAT, status text and MISSION_ITEM_REACHED (it takes
+its own notice queue from the autopilot); replies (COMMAND_ACK, PARAM_VALUE, mission
+transfers) go back on the link the request came in on. They share one :class:`SharedMission`.
+
 Ignored and counted, never raised: malformed bytes, unknown messages, messages addressed to
 another system id, and (with a signing key) unsigned or badly signed messages.
 """
@@ -34,12 +40,15 @@ from flight_sim.autopilot import (
     RTL,
     UNSUPPORTED,
     Autopilot,
+    ItemReached,
+    StatusText,
     as_int,
 )
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
 
 Address = tuple[str, int]
+_Replies = list[mission_protocol.ProtocolMessage]
 
 HEARTBEAT = mavlink.MAVLINK_MSG_ID_HEARTBEAT
 SYS_STATUS = mavlink.MAVLINK_MSG_ID_SYS_STATUS
@@ -151,6 +160,40 @@ def _ck(value: float, lo: int, hi: int) -> int:
     return int(min(max(round(value), lo), hi))
 
 
+class SharedMission:
+    """The mission side of one aircraft, shared by all its links.
+
+    One stored mission (``server.mission``) and one upload at a time (a new one, from either
+    link, replaces an unfinished one); an upload's re-requests and its final cancel go out on
+    the link it came in on (the link of the last mission message, ``link``). A newly stored
+    mission is loaded into the autopilot once, whichever link brought it.
+    """
+
+    def __init__(self, autopilot: Autopilot) -> None:
+        self.ap = autopilot
+        self.server = mission_protocol.VehicleMissionServer(autopilot.system_id, 1)
+        self.link: MavlinkEndpoint | None = None
+        self._loaded_id = self.server.mission_id
+
+    def handle(self, link: MavlinkEndpoint, msg: Any, now_s: float) -> _Replies:
+        """Replies to a mission message that arrived on ``link``."""
+        self.link = link
+        self.server.system_id = self.ap.system_id  # SYSID_THISMAV may have changed
+        return self._load(self.server.handle_mavlink(msg, now_s))
+
+    def poll(self, link: MavlinkEndpoint, now_s: float) -> _Replies:
+        """Timeout replies due on ``link`` (none unless it carries the transfer)."""
+        if link is not self.link:
+            return []
+        return self._load(self.server.poll(now_s))
+
+    def _load(self, replies: _Replies) -> _Replies:
+        if self.server.mission_id != self._loaded_id:
+            self._loaded_id = self.server.mission_id
+            self.ap.load_mission([(it.command, it.frame, it.params) for it in self.server.mission])
+        return replies
+
+
 class MavlinkEndpoint:
     """MAVLink endpoint of one aircraft on ``host:port`` (UDP).
 
@@ -162,6 +205,10 @@ class MavlinkEndpoint:
         key: MAVLink 2 signing key; with one, unsigned input is rejected and output signed.
         stream_rate_hz: default rate of every streamed message.
         wall_clock: wall time in s since the epoch, for SYSTEM_TIME (injected for tests).
+        mission: the aircraft's mission side when this is a further link of an aircraft that
+            has one already (its other endpoint's ``mission``); None: a new one.
+        link_id: MAVLink 2 signing link id of this link (ArduPilot uses the channel number:
+            0 for the first link, 1 for the second).
     """
 
     def __init__(
@@ -173,6 +220,8 @@ class MavlinkEndpoint:
         key: bytes | None = None,
         stream_rate_hz: float = 10.0,
         wall_clock: Callable[[], float] = time.time,
+        mission: SharedMission | None = None,
+        link_id: int = 0,
     ) -> None:
         self.ap = autopilot
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -186,7 +235,7 @@ class MavlinkEndpoint:
         if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = 0
+            self.mav.signing.link_id = link_id
             now = max(wall_clock(), SIGNING_EPOCH)
             self.mav.signing.timestamp = int((now - SIGNING_EPOCH) * 1e5)
         self.signed = key is not None
@@ -195,8 +244,8 @@ class MavlinkEndpoint:
         self.interval_s[HEARTBEAT] = 1.0
         self.default_interval_s = dict(self.interval_s)
         self._due_s: dict[int, float] = {m: 0.0 for m in self.interval_s}
-        self.mission = mission_protocol.VehicleMissionServer(autopilot.system_id, 1)
-        self._mission_id = self.mission.mission_id
+        self.mission = SharedMission(autopilot) if mission is None else mission
+        self._notices = autopilot.subscribe()
         self.received = 0
         self.sent = 0
         self._tele: _Telemetry | None = None
@@ -210,7 +259,8 @@ class MavlinkEndpoint:
         return self.sock.fileno()
 
     def close(self) -> None:
-        """Close the socket."""
+        """Close the socket (and stop taking the autopilot's notices)."""
+        self.ap.unsubscribe(self._notices)
         self.sock.close()
 
     def poll(self, now_s: float) -> int:
@@ -338,7 +388,7 @@ class MavlinkEndpoint:
         return None
 
     def _after_command(self) -> None:
-        self._flush_status_text()
+        self._flush_notices()  # a command's texts go out with its ACK
 
     def _on_mission_set_current(self, msg: Any, now_s: float) -> None:
         if self.ap.set_current(int(msg.seq)) == ACCEPTED:
@@ -396,9 +446,6 @@ class MavlinkEndpoint:
         value = float(msg.param_value)
         if math.isfinite(value) and self._param_ok(name, value):
             self.ap.params[name] = value
-            if name == "SYSID_THISMAV":
-                self.mav.srcSystem = int(value)
-                self.mission.system_id = int(value)
             self.ap.reapply()
         else:
             self.ap.counters.refused_setpoints += 1
@@ -433,34 +480,33 @@ class MavlinkEndpoint:
                 self.mav.mission_ack_encode(msg.get_srcSystem(), msg.get_srcComponent(), result)
             )
             return
-        replies = self.mission.handle_mavlink(msg, now_s)
-        self._send_mission(replies)
+        self._send_mission(self.mission.handle(self, msg, now_s))
 
     def _send_mission(self, replies: Sequence[Any]) -> None:
         for r in replies:
             self.send(mission_protocol.encode(self.mav, r))
-        if self.mission.mission_id != self._mission_id:
-            self._mission_id = self.mission.mission_id
-            self.ap.load_mission([(it.command, it.frame, it.params) for it in self.mission.mission])
 
     def tick(self, now_s: float) -> None:
-        """Mission-protocol timeouts and reached-waypoint notices."""
-        self._send_mission(self.mission.poll(now_s))
-        if self.ap.reached_seq is not None:
-            self.send(self.mav.mission_item_reached_encode(self.ap.reached_seq))
-            self.ap.reached_seq = None
-        self._flush_status_text()
+        """Mission-protocol timeouts, and the autopilot's notices (status texts, mission
+        items reached) since the last tick."""
+        self._send_mission(self.mission.poll(self, now_s))
+        self._flush_notices()
 
-    def _flush_status_text(self) -> None:
-        while self.ap.status_text:
-            text = self.ap.status_text.pop(0)[:50]
-            self.send(self.mav.statustext_encode(mavlink.MAV_SEVERITY_INFO, text.encode()))
+    def _flush_notices(self) -> None:
+        while self._notices:
+            notice = self._notices.popleft()
+            if isinstance(notice, StatusText):
+                text = notice.text[:50].encode()  # STATUSTEXT holds 50 characters
+                self.send(self.mav.statustext_encode(notice.severity, text))
+            elif isinstance(notice, ItemReached):
+                self.send(self.mav.mission_item_reached_encode(notice.seq))
 
     # ----------------------------------------------------------------------------- output
     def send(self, msg: Any) -> None:
         """Pack ``msg`` and queue it for the peer and every out address (see :meth:`flush`)."""
         if self.peer is None and not self.outs:
             return
+        self.mav.srcSystem = self.ap.system_id  # SYSID_THISMAV may be set over another link
         buf = msg.pack(self.mav)
         self.mav.seq = (self.mav.seq + 1) % 256
         self.sent += 1

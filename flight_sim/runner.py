@@ -6,6 +6,10 @@
 FDMs and controllers step at the FDM rate; every ``io_divider`` steps (60 Hz at 120 Hz) the
 sockets are read, the autopilots' slow logic runs and due telemetry is sent. Time is simulated
 time; ``speedup`` paces it against the wall clock (``math.inf``: as fast as possible).
+
+With ``gcs_base_port`` each aircraft also has a ground-station link, as ArduPlane SITL has a
+second serial port: a second endpoint on the same autopilot, so a pilot (or a test playing
+one) can change modes while the guidance service flies the aircraft over the first link.
 """
 
 from __future__ import annotations
@@ -14,11 +18,12 @@ import math
 import select
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
 from flight_sim.autopilot import LOITER, MODE_NAMES, Autopilot
+from flight_sim.errors import ConfigError
 from flight_sim.mavlink_endpoint import Address, MavlinkEndpoint
 from flight_sim.rings import RingStart
 from flight_sim.sim import FlightSim, Wind
@@ -26,7 +31,13 @@ from flight_sim.sim import FlightSim, Wind
 
 @dataclass(frozen=True)
 class RunnerConfig:
-    """How to run: ports, extra outputs, signing, rates and pacing."""
+    """How to run: ports, extra outputs, signing, rates and pacing.
+
+    ``gcs_base_port``: aircraft i's ground-station link listens on ``gcs_base_port +
+    port_step i`` (None: no such links). It streams at ``gcs_stream_rate_hz`` (None: at
+    ``stream_rate_hz``) until its ground station asks otherwise; ``outs`` get only the first
+    links' telemetry; the signing key holds on both.
+    """
 
     base_port: int = 5760
     port_step: int = 10
@@ -37,12 +48,21 @@ class RunnerConfig:
     speedup: float = 1.0
     io_divider: int = 2
     armed: bool = True
+    gcs_base_port: int | None = None
+    gcs_stream_rate_hz: float | None = None
 
 
 class SwarmRunner:
     """``sim``'s aircraft, each behind its own MAVLink endpoint.
 
-    Aircraft ``i`` has system id ``i + 1`` and listens on ``host:(base_port + port_step i)``.
+    Aircraft ``i`` has system id ``i + 1`` and listens on ``host:(base_port + port_step i)``
+    (``endpoints[i]``) and, with ``config.gcs_base_port``, on ``host:(gcs_base_port +
+    port_step i)`` too (``gcs_endpoints[i]``, its ground-station link).
+
+    Raises:
+        ConfigError: the ground-station ports overlap the first links' ports or run past
+            65535.
+        OSError: a port cannot be bound.
     """
 
     def __init__(self, sim: FlightSim, config: RunnerConfig) -> None:
@@ -53,6 +73,9 @@ class SwarmRunner:
             for i in range(sim.n_aircraft)
         ]
         self.endpoints: list[MavlinkEndpoint] = []
+        self.gcs_endpoints: list[MavlinkEndpoint] = []
+        """Aircraft i's ground-station link at index i; empty when there are none."""
+        self._links: list[MavlinkEndpoint] = []  # every endpoint, first links then the GCS'
         try:
             for i, ap in enumerate(self.autopilots):
                 self.endpoints.append(
@@ -65,10 +88,52 @@ class SwarmRunner:
                         stream_rate_hz=config.stream_rate_hz,
                     )
                 )
-        except OSError:
+            self._links = list(self.endpoints)
+            if config.gcs_base_port is not None:
+                self.open_gcs_links(config.gcs_base_port)
+        except (OSError, ConfigError):
             self.close()
             raise
         self._stop = False
+
+    def open_gcs_links(self, gcs_base_port: int) -> list[MavlinkEndpoint]:
+        """Give every aircraft its ground-station link on ``gcs_base_port + port_step i``
+        (what ``config.gcs_base_port`` does at construction); returns them.
+
+        Raises:
+            ConfigError: the links are open already, or the ports overlap the first links' or
+                run past 65535.
+            OSError: a port cannot be bound (no link is left open then).
+        """
+        cfg = self.config
+        if self.gcs_endpoints:
+            raise ConfigError("the ground-station links are open already")
+        n = len(self.autopilots)
+        ports = [gcs_base_port + cfg.port_step * i for i in range(n)]
+        if ports and not 0 <= ports[0] <= ports[-1] < 65536:
+            raise ConfigError(f"ground-station ports {ports[0]}..{ports[-1]} are not all UDP ports")
+        if set(ports) & {ep.address[1] for ep in self.endpoints}:
+            raise ConfigError(
+                f"ground-station ports {ports[0]}.. overlap the aircraft's ports {cfg.base_port}.."
+            )
+        rate = cfg.stream_rate_hz if cfg.gcs_stream_rate_hz is None else cfg.gcs_stream_rate_hz
+        links: list[MavlinkEndpoint] = []
+        try:
+            for ap, ep, port in zip(self.autopilots, self.endpoints, ports, strict=True):
+                links.append(
+                    MavlinkEndpoint(
+                        ap, port, host=cfg.host, key=cfg.key, stream_rate_hz=rate,
+                        mission=ep.mission, link_id=1,
+                    )
+                )  # fmt: skip
+        except OSError:
+            for link in links:
+                link.close()
+            raise
+        self.gcs_endpoints = links
+        self._links = self.endpoints + links
+        self.config = replace(cfg, gcs_base_port=gcs_base_port)
+        return links
 
     def start_on_rings(self, start: RingStart, launch_height_m: float | None = None) -> None:
         """Place every aircraft on its ring, circling it in LOITER.
@@ -96,7 +161,7 @@ class SwarmRunner:
 
     def close(self) -> None:
         """Close every socket."""
-        for ep in self.endpoints:
+        for ep in self.endpoints + self.gcs_endpoints:
             ep.close()
 
     def stop(self) -> None:
@@ -106,15 +171,15 @@ class SwarmRunner:
     def io(self) -> None:
         """Read sockets, run the autopilots' slow logic, send due telemetry."""
         now = self.sim.time_s
-        ready: Sequence[MavlinkEndpoint] = self.endpoints
-        if len(self.endpoints) > 1:
-            r, _, _ = select.select(self.endpoints, [], [], 0)
+        ready: Sequence[MavlinkEndpoint] = self._links
+        if len(self._links) > 1:
+            r, _, _ = select.select(self._links, [], [], 0)
             ready = r
         for ep in ready:
             ep.poll(now)
         for ap in self.autopilots:
             ap.tick(now)
-        for ep in self.endpoints:
+        for ep in self._links:
             ep.tick(now)
             ep.send_due(now)
             ep.flush()
@@ -140,8 +205,8 @@ class SwarmRunner:
             if math.isfinite(cfg.speedup):
                 # Pace: simulated time runs speedup times the wall clock; wait on the sockets.
                 ahead = (sim.time_s - sim0) / cfg.speedup - (time.monotonic() - wall0)
-                if ahead > 0 and self.endpoints:
-                    select.select(self.endpoints, [], [], ahead)
+                if ahead > 0 and self._links:
+                    select.select(self._links, [], [], ahead)
                 elif ahead > 0:
                     time.sleep(ahead)
             now = time.monotonic()
