@@ -145,7 +145,8 @@ class ClosedLoop:
 
     def _io(self) -> None:
         """flight-sim's socket service (read, autopilot logic, telemetry), but datagrams to and
-        from an aircraft whose link is cut are read and thrown away."""
+        from an aircraft whose link is cut are read and thrown away. A cut is the service's
+        link only: an aircraft's ground-station link (``runner.gcs_endpoints``) stays up."""
         now = self.sim.time_s
         r = self.runner
         for i, ep in enumerate(r.endpoints):
@@ -155,12 +156,14 @@ class ClosedLoop:
                         pass
             else:
                 ep.poll(now)
+        for ep in r.gcs_endpoints:
+            ep.poll(now)
         for ap in r.autopilots:
             ap.tick(now)
-        for i, ep in enumerate(r.endpoints):
-            if i not in self.cut:
-                ep.tick(now)
-                ep.send_due(now)
+        live = [ep for i, ep in enumerate(r.endpoints) if i not in self.cut]
+        for ep in live + r.gcs_endpoints:
+            ep.tick(now)
+            ep.send_due(now)
 
     def advance(self, seconds: float) -> None:
         """Fly the aircraft for ``seconds`` with their endpoints serviced as in flight-sim."""
