@@ -88,8 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    from mission.errors import MissionError
+
     try:
         return int(args.func(args))
+    except MissionError as e:  # a mission file or transfer: exit 1, as the README says
+        print(f"swarm-guidance: error: {e}", file=sys.stderr)
+        return 1
     except (SwarmGuidanceError, ValueError, OSError) as e:
         print(f"swarm-guidance: error: {e}", file=sys.stderr)
         return 2

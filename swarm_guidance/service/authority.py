@@ -306,7 +306,9 @@ class ControlLedger:
             if not self.commandable(sid):
                 continue
             if vc.state is Control.CANDIDATE:
-                why = self._unfit(fit)
+                # a vehicle someone already put in the service's mode is handed over as it is
+                # (its setpoints climb it back above the floor); one to take must be up there
+                why = self._unfit(fit, adopt=self.controllable(fit.custom_mode))
                 if why:
                     vc.reason, vc.fit_since_s = why, math.nan
                     continue
@@ -359,14 +361,16 @@ class ControlLedger:
         rq.sent_s, rq.acked, rq.acked_s = now, None, math.nan
         out.append((vc.system_id, rq.mode))
 
-    def _unfit(self, fit: Fitness) -> str:
-        """Why a vehicle may not be taken now ('' if it may)."""
+    def _unfit(self, fit: Fitness, adopt: bool = False) -> str:
+        """Why a vehicle may not be taken (or, ``adopt``, handed over) now; '' if it may."""
         if not fit.heard:
             return "never heard"
         if not fit.fresh:
             return "stale link"
         if not fit.armed:
             return "disarmed"
+        if adopt:
+            return ""
         if not math.isfinite(fit.altitude_m):
             return "no position yet"
         floor = self.policy.min_altitude_m

@@ -142,7 +142,75 @@ def _fly(args: argparse.Namespace) -> int:
     return 0
 
 
+def _operator_commands(queue: list[str]) -> None:
+    """Read operator commands from standard input (one per line) into ``queue``."""
+    import sys
+
+    for line in sys.stdin:
+        if line.strip():
+            queue.append(line.strip())
+
+
+def _apply_operator(service: Any, line: str, now: float) -> str:
+    """``take N`` / ``take all``: the user asks for vehicles (again); ``status``: a reminder."""
+    words = line.split()
+    if words[:1] == ["take"] and len(words) == 2:
+        if words[1] == "all":
+            ids = list(service.ids or service.tracks)
+        else:
+            try:
+                ids = _ids(words[1], "take")
+            except ScenarioError as e:
+                return str(e)
+        return "; ".join(service.control.ask(sid, now) for sid in ids)
+    return f"unknown command {line!r}: expected 'take N' or 'take all'"
+
+
+def warm_up(config: Any) -> float:
+    """Compile the tick's functions on a small swarm before any vehicle is taken (a cold
+    numba cache costs seconds on the first call). Returns the seconds it took."""
+    from swarm_guidance.initial import rings
+    from swarm_guidance.service.service import compiled_tick_functions, guide
+
+    t0 = time.perf_counter()
+    if config.engine != "reference" and not config.params.extensions.active:
+        st = rings([3], [40.0], [0.0], [100.0], config.params.agent.cruise_speed)
+        guide(st, config.waypoints_m[0], np.array([True, False, False]), st.u,
+              config.controller_params(), config.limits, fns=compiled_tick_functions())
+        guide(st, config.waypoints_m[0], np.array([True, False, False]), st.u,
+              config.controller_params(), config.limits, fns=compiled_tick_functions(),
+              obstacles_m=st.R[:1] + 5.0)  # fmt: skip
+    return time.perf_counter() - t0
+
+
+def run_summary(service: Any, recorder: Any, links: Any) -> list[str]:
+    """The end-of-run summary: waypoints, distances, λ2, input rates, drops, authority."""
+    out = []
+    times = service.waypoint_times
+    wp = ", ".join(f"{k + 1}: {t - service.started_s:.1f} s" if math.isfinite(t) else
+                   f"{k + 1}: not reached" for k, t in enumerate(times))  # fmt: skip
+    out.append(f"waypoints: {wp}")
+    if recorder.rows:
+        lam = np.array([r.lambda2 for r in recorder.rows])
+        out.append(f"minimum pair distance (service estimate): {recorder.min_distance:.1f} m; "
+                   f"λ2 min {lam.min():.2f}, end {lam[-1]:.2f}")  # fmt: skip
+        hz = np.stack([r.input_hz for r in recorder.rows if r.input_hz is not None])
+        ids = recorder.rows[-1].ids
+        rates = ", ".join(f"{sid}: {np.median(hz[:, k]):.1f}" for k, sid in enumerate(ids))
+        out.append(f"position input rate, median Hz: {rates}")
+    c = service.counters
+    out.append(f"dropped input: {links.counters.bad_total} bad, {c.unknown_system} unknown "
+               f"systems; ticks {c.ticks}, late ticks dropped {c.late_ticks}, stalls "
+               f"{c.stalls}; ACKs {c.acks} ({c.refusals} refusals); failsafes {c.failsafes}; "
+               f"reboots {c.reboots}")  # fmt: skip
+    for state, sids in sorted(service.control.summary(service.ids or service.tracks).items()):
+        out.append(f"{state}: {sids}")
+    return out
+
+
 def _serve(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
     from mission import load_local_waypoints
     from swarm_guidance.params import ControllerParams
     from swarm_guidance.scenario import load_scenario
@@ -155,36 +223,41 @@ def _serve(args: argparse.Namespace) -> int:
         raise ScenarioError("give exactly one of --mission FILE or --mission-from-vehicle SYSID")
     params = load_scenario(args.scenario).params if args.scenario else ControllerParams()
     if args.model:
-        from dataclasses import replace
-
         params = replace(params, model=args.model)
     kw, VL = _limits(args)
     limits = VL(**kw)
+    strategy = args.strategy or ("attitude" if args.autopilot == "px4" else "tecs")
+    adapter = make_adapter(args.autopilot, strategy, limits=limits)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     out = Path(args.out) if args.out else None
+    # the mission is read before any link is opened: a bad file costs nothing
+    waypoints: Any = None
+    origin_t: Any = None
+    if args.mission:
+        origin = tuple(_floats(args.origin, "origin", 3)) if args.origin else None
+        wl = load_local_waypoints(args.mission, origin)  # type: ignore[arg-type]
+        waypoints, origin_t = np.asarray(wl.enu_m), tuple(wl.origin)
     tlog = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         tlog = TlogWriter(out / "service.tlog", time.time)
     links = MavLinks(args.connect, source_system=args.source_system, source_component=191,
                      signing_key=key, tlog=tlog)  # fmt: skip
+    events_f = open(out / "events.jsonl", "w") if out is not None else None  # noqa: SIM115
     try:
-        if args.mission:
-            origin = tuple(_floats(args.origin, "origin", 3)) if args.origin else None
-            wl = load_local_waypoints(args.mission, origin)  # type: ignore[arg-type]
-            waypoints, origin_t = np.asarray(wl.enu_m), tuple(wl.origin)
-        else:
+        if waypoints is None:
             waypoints, origin_t = _mission_from_vehicle(links, args.mission_from_vehicle)
         config = ServiceConfig(
-            params=params, waypoints_m=waypoints, origin=origin_t,  # type: ignore[arg-type]
+            params=params, waypoints_m=waypoints, origin=origin_t,
             informed=frozenset(_ids(args.informed, "informed")),
             vehicles=tuple(_ids(args.vehicles, "vehicles")) if args.vehicles else None,
             vehicle=args.vehicle, switch_radius_m=args.switch_radius, limits=limits,
             rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
             lambda2_period_s=args.lambda2_period,
         )  # fmt: skip
-        service = GuidanceService(config, links, make_adapter(args.autopilot, args.strategy),
-                                  clock=time.monotonic)  # fmt: skip
+        print(f"compiling the control law before any vehicle is taken ... "
+              f"{warm_up(config):.1f} s", flush=True)  # fmt: skip
+        service = GuidanceService(config, links, adapter, clock=time.monotonic)
         recorder = FlightRecorder(config.informed, waypoints)
         stop = [False]
 
@@ -193,23 +266,56 @@ def _serve(args: argparse.Namespace) -> int:
 
         signal.signal(signal.SIGINT, on_signal)
         signal.signal(signal.SIGTERM, on_signal)
+        commands: list[str] = []
+        if args.commands:
+            import threading
+
+            threading.Thread(target=_operator_commands, args=(commands,), daemon=True).start()
         period = 1.0 / args.rate
         t0 = time.monotonic()
         next_tick, next_status = t0, t0
-        print(f"serving {len(args.connect)} link(s) at {args.rate:g} Hz; Ctrl-C hands every "
-              "vehicle back to LOITER", flush=True)  # fmt: skip
+        what = ("takes each vehicle once when it is fit (armed, airborne, above the floor)"
+                if args.take_control else "commands only vehicles a pilot puts in GUIDED / "
+                "OFFBOARD")  # fmt: skip
+        print(f"serving {len(args.connect)} link(s) at {args.rate:g} Hz ({args.autopilot}, "
+              f"{strategy}); {what}; a mode change by anyone else ends its control of that "
+              "vehicle; Ctrl-C releases the vehicles it took", flush=True)  # fmt: skip
+
+        def report_events() -> None:
+            for ev in service.control.new_events():
+                line = f"[{ev.t - service.started_s:8.2f}s] vehicle {ev.system_id}: {ev.text}"
+                print(line, flush=True)
+                if events_f is not None:
+                    events_f.write(json.dumps({"t": ev.t - service.started_s,
+                                               "system_id": ev.system_id, "kind": ev.kind,
+                                               "text": ev.text}) + "\n")  # fmt: skip
+                    events_f.flush()
+
         while not stop[0] and (args.duration is None or time.monotonic() - t0 < args.duration):
+            while commands:
+                print(_apply_operator(service, commands.pop(0), service.clock()), flush=True)
             rec = service.tick()
             if rec is not None:
                 recorder.add(rec)
+            report_events()
             now = time.monotonic()
             if now >= next_status and not args.quiet:
                 print(status_table(rec) if rec else "waiting for vehicles ...", flush=True)
                 next_status = now + 1.0
             next_tick += period
+            late = time.monotonic() - next_tick
+            if late > period:  # behind schedule: drop the missed ticks, never replay them
+                skipped = int(late // period)
+                service.counters.late_ticks += skipped
+                next_tick += skipped * period
             time.sleep(max(0.0, next_tick - time.monotonic()))
-        released = service.release()
-        print(f"released {released} to LOITER", flush=True)
+        report = service.release(wait=time.sleep)
+        report_events()
+        for line in report.lines():
+            print(line, flush=True)
+        print("\nrun summary:", flush=True)
+        for line in run_summary(service, recorder, links):
+            print(f"  {line}", flush=True)
         if out is not None and recorder.rows:
             from swarm_guidance.evaluation import evaluate, summary
 
@@ -218,12 +324,19 @@ def _serve(args: argparse.Namespace) -> int:
             np.savez_compressed(out / "flown.npz", active=recorder.active(),
                                 commanded=recorder.commanded(),
                                 vehicle_time_s=recorder.vehicle_times(),
-                                service_time_s=recorder.service_times())  # fmt: skip
+                                service_time_s=recorder.service_times(),
+                                input_hz=recorder.input_rates(),
+                                ids=np.array(recorder.rows[0].ids))  # fmt: skip
             summ = summary(traj, params, evaluate(traj, params))
             summ["bad_messages"] = links.counters.bad_total
+            summ["release"] = {"released": report.released, "unconfirmed": report.unconfirmed,
+                               "left": {str(k): v for k, v in report.left.items()}}
+            summ["service_counters"] = service.counters.__dict__
             (out / "criteria.json").write_text(json.dumps(summ, indent=2) + "\n")
     finally:
         links.close()
+        if events_f is not None:
+            events_f.close()
     return 0
 
 
@@ -299,7 +412,8 @@ def register(sub: Any) -> None:
     s.add_argument("--vehicles", help="the swarm's system ids, e.g. 1-6 (default: discover)")
     s.add_argument("--vehicle", type=int, help="companion mode: command only this system id")
     s.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot")
-    s.add_argument("--strategy", choices=("attitude", "tecs"), default="tecs")
+    s.add_argument("--strategy", choices=("attitude", "tecs"), default=None,
+                   help="default: tecs for ardupilot, attitude for px4")
     s.add_argument("--rate", type=float, default=20.0, help="control rate, Hz (default 20)")
     s.add_argument("--scenario", help="scenario TOML to take gains and agent limits from")
     s.add_argument("--model", choices=("2d", "3d"), help="override the scenario's model")
@@ -309,7 +423,11 @@ def register(sub: Any) -> None:
                    help="recompute the λ2 diagnostic every S seconds (0: every tick; default: "
                         "every tick up to 400 vehicles, else once a second)")  # fmt: skip
     s.add_argument("--take-control", action="store_true",
-                   help="switch vehicles to GUIDED / OFFBOARD")  # fmt: skip
+                   help="switch each vehicle to GUIDED / OFFBOARD once it is fit to be taken; "
+                        "a mode change by anyone else ends control of it for the run")
+    s.add_argument("--commands", action="store_true",
+                   help="read operator commands from standard input: 'take N', 'take all' "
+                        "(ask again for vehicles lost to a mode change)")  # fmt: skip
     s.add_argument("--signing-key", help="file with a MAVLink 2 signing key or passphrase")
     s.add_argument("--source-system", type=int, default=255, help="our system id")
     s.add_argument("--out", help="folder for service.tlog, trajectory.npz, criteria.json")

@@ -22,7 +22,12 @@ from swarm_guidance.scenario import Scenario
 from swarm_guidance.service.adapters import make_adapter
 from swarm_guidance.service.link import MavLinks, TlogWriter
 from swarm_guidance.service.records import FlightRecorder
-from swarm_guidance.service.service import GuidanceService, ServiceConfig, TickRecord
+from swarm_guidance.service.service import (
+    GuidanceService,
+    ReleaseReport,
+    ServiceConfig,
+    TickRecord,
+)
 from swarm_guidance.service.setpoints import VehicleLimits
 from swarm_guidance.simulate import Trajectory
 
@@ -54,6 +59,9 @@ class FlyOptions:
     record_every: int = 1
     tlog: bool = True
     vehicle: int | None = None  # companion mode: the service commands only this system id
+    #: Aircraft i's ground-station link on gcs_base_port + 10 i (None: no such link): a
+    #: pilot, or a test playing one, changes modes there while the service flies.
+    gcs_base_port: int | None = None
 
 
 @dataclass
@@ -104,7 +112,8 @@ class ClosedLoop:
         self.sc, self.opts = sc, opts
         # telemetry at flight-sim's default rate; the service asks for position faster
         self.runner = SwarmRunner(self.sim, RunnerConfig(
-            base_port=opts.base_port, key=opts.signing_key, speedup=math.inf))  # fmt: skip
+            base_port=opts.base_port, key=opts.signing_key, speedup=math.inf,
+            gcs_base_port=opts.gcs_base_port))  # fmt: skip
         pos = sc.initial.R + np.array([0.0, 0.0, opts.altitude_offset_m])
         self.runner.start_on_rings(circling_start(pos, sc.initial.T, sc.initial.u))
         waypoints = sc.waypoints_m + np.array([0.0, 0.0, opts.altitude_offset_m])
@@ -131,7 +140,7 @@ class ClosedLoop:
                               signing_key=opts.signing_key, tlog=self.tlog)  # fmt: skip
         # the attitude strategy trims for this airframe, as one would set it up for a real one
         g = self.sim.gains
-        self.adapter = make_adapter(opts.autopilot, opts.strategy,
+        self.adapter = make_adapter(opts.autopilot, opts.strategy, limits=opts.limits,
                                     trim_pitch_deg=math.degrees(g.pitch_trim_rad),
                                     trim_throttle=g.throttle_trim)  # fmt: skip
         self.service = GuidanceService(self.config, self.links, self.adapter,
@@ -142,6 +151,7 @@ class ClosedLoop:
         self.ticks = 0
         #: Aircraft indices whose link is cut: their datagrams are lost both ways.
         self.cut: set[int] = set()
+        self.release: ReleaseReport | None = None  # what close() released
 
     def _io(self) -> None:
         """flight-sim's socket service (read, autopilot logic, telemetry), but datagrams to and
@@ -202,8 +212,7 @@ class ClosedLoop:
 
     def close(self) -> None:
         try:
-            self.service.release()
-            self.advance(0.1)
+            self.release = self.service.release(wait=self.advance)
         finally:
             self.links.close()
             self.runner.close()

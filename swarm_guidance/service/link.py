@@ -11,6 +11,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import os
+import socket
 import struct
 from collections import Counter
 from collections.abc import Callable
@@ -24,6 +25,9 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarm_guidance.errors import SwarmGuidanceError
+
+#: Receive buffer asked for on UDP links (the kernel may cap it at net.core.rmem_max).
+RECV_BUFFER_BYTES = 4 * 1024 * 1024
 
 
 class LinkError(SwarmGuidanceError, ConnectionError):
@@ -116,6 +120,11 @@ class MavLinks:
             if c.startswith("udpout:") and host.startswith("127."):
                 # a client of a loopback peer listens on loopback only
                 conn.port.bind(("127.0.0.1", 0))
+            if isinstance(conn, mavutil.mavudp):
+                # room for several seconds of a swarm's telemetry: after a stall the backlog
+                # (with the HEARTBEATs and STATUSTEXTs it holds) is read, not lost
+                with contextlib.suppress(OSError):
+                    conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, RECV_BUFFER_BYTES)
             if signing_key is not None:
                 # no allow_unsigned_callback: unsigned and badly signed input is rejected
                 conn.setup_signing(signing_key, sign_outgoing=True)
@@ -153,6 +162,9 @@ class MavLinks:
             except Exception as e:  # pymavlink raises assorted errors on hostile bytes
                 self.counters.dropped[f"decode error: {type(e).__name__}"] += 1
                 msgs = []
+            if len(conn.mav.buf) > conn.mav.buf_index:
+                # the parser still waits on the rest of a frame the datagram cut short
+                self.counters.dropped["truncated frame"] += 1
             _reset_parser(conn.mav)
             for msg in msgs:
                 self._take(k, msg, out)
@@ -185,15 +197,24 @@ class MavLinks:
         """Pack (and sign, if signing is on) and send ``msg`` towards ``target_system``."""
         idx = self.route.get(target_system) if target_system is not None else None
         conns = [self.conns[idx]] if idx is not None else self.conns
+        sent = False
         for conn in conns:
+            if isinstance(conn, mavutil.mavudp) and conn.udp_server and not (
+                getattr(conn, "clients", None) or conn.last_address
+            ):
+                # a udpin link that has not heard its peer yet has nowhere to send: not sent
+                self.counters.dropped["no peer yet"] += 1
+                continue
             try:
                 conn.mav.send(msg)
             except OSError as e:  # e.g. nobody listening yet on a udpout port
                 self.counters.dropped[f"send error: {e.errno}"] += 1
                 continue
-            if self.tlog is not None:
+            sent = True
+            if self.tlog is not None:  # only what was sent goes into the log
                 self.tlog.write(bytes(msg.get_msgbuf()))
-        self.counters.sent[msg.get_type()] += 1
+        if sent:
+            self.counters.sent[msg.get_type()] += 1
 
     def heartbeat(self) -> None:
         """The service's heartbeat: an onboard controller, no autopilot."""
@@ -217,6 +238,12 @@ class MavLinks:
                            (mav.MAV_DATA_STREAM_EXTRA2, slow)):  # fmt: skip
             self.send(mav.MAVLink_request_data_stream_message(
                 target_system, 1, stream, max(1, round(hz)), 1), target_system)  # fmt: skip
+
+    def request_heartbeat(self, target_system: int) -> None:
+        """Ask a vehicle for a HEARTBEAT now (MAV_CMD_REQUEST_MESSAGE), to learn its mode."""
+        self.send(mav.MAVLink_command_long_message(
+            target_system, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0,
+            float(mav.MAVLINK_MSG_ID_HEARTBEAT), 0, 0, 0, 0, 0, 0), target_system)  # fmt: skip
 
     def close(self) -> None:
         for conn in self.conns:

@@ -11,6 +11,19 @@ from swarm_guidance.service.service import TickRecord
 from swarm_guidance.simulate import Trajectory
 
 
+def _backfill(x: np.ndarray) -> np.ndarray:
+    """(K, n, ...) with the samples before a vehicle was first heard (NaN) set to its first
+    known value; its ``active`` mask says those samples were not live."""
+    x = x.copy()
+    flat = x.reshape(x.shape[0], x.shape[1], -1)
+    ok = np.isfinite(flat).all(axis=2)  # (K, n)
+    for k in np.flatnonzero(~ok.all(axis=0)):
+        good = np.flatnonzero(ok[:, k])
+        if good.size:
+            flat[: good[0], k] = flat[good[0], k]
+    return x
+
+
 class FlightRecorder:
     """Accumulates tick records; :meth:`trajectory` gives a :class:`Trajectory`.
 
@@ -28,7 +41,7 @@ class FlightRecorder:
         self.max_abs = [0.0, 0.0, 0.0]
 
     def add(self, rec: TickRecord) -> None:
-        act = np.flatnonzero(rec.active)
+        act = np.flatnonzero(rec.active & np.isfinite(rec.state.R).all(axis=1))
         if act.size > 1:
             R = rec.state.R[act]
             d = R[:, None, :] - R[None, :, :]
@@ -46,10 +59,11 @@ class FlightRecorder:
         if not self.rows:
             raise ValueError("nothing was recorded: no vehicle was ever fresh")
         rows = self.rows
-        st = lambda key: np.stack([getattr(r.state, key) for r in rows])  # noqa: E731
-        arr = lambda key: np.stack([getattr(r, key) for r in rows])  # noqa: E731
+        keep = self.heard_columns()
+        st = lambda key: _backfill(np.stack([getattr(r.state, key) for r in rows])[:, keep])  # noqa: E731
+        arr = lambda key: np.stack([getattr(r, key) for r in rows])[:, keep]  # noqa: E731
         t = np.array([r.t for r in rows])
-        ids = rows[0].ids
+        ids = [s for s, k in zip(rows[0].ids, keep, strict=True) if k]
         informed = np.array([s in self.informed_ids for s in ids])
         zeros = np.zeros(len(rows))
         traj = Trajectory(
@@ -67,8 +81,21 @@ class FlightRecorder:
         )  # fmt: skip
         return traj
 
+    def heard_columns(self) -> np.ndarray:
+        """(n,) bool: the vehicles heard at least once (the trajectory keeps only these)."""
+        heard = np.zeros(len(self.rows[0].ids), dtype=bool)
+        for r in self.rows:
+            heard |= np.isfinite(r.state.R).all(axis=1)
+        return heard
+
     def active(self) -> np.ndarray:
         return np.stack([r.active for r in self.rows])
+
+    def input_rates(self) -> np.ndarray:
+        """(K, n) position fixes per second arriving from each vehicle at each sample."""
+        n = len(self.rows[0].ids)
+        return np.stack([r.input_hz if r.input_hz is not None else np.zeros(n)
+                         for r in self.rows])  # fmt: skip
 
     def commanded(self) -> np.ndarray:
         return np.stack([r.commanded for r in self.rows])

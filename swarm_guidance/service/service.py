@@ -34,6 +34,15 @@ from swarm_guidance.control import Controls, compute_controls
 from swarm_guidance.energy import Energy, energy
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.service.adapters import Adapter, VehicleSetpoint
+from swarm_guidance.service.authority import (
+    ACCEPTED,
+    IN_PROGRESS,
+    AckLog,
+    Control,
+    ControlLedger,
+    ControlPolicy,
+    Fitness,
+)
 from swarm_guidance.service.frames import dead_reckon, initial_frame
 from swarm_guidance.service.link import MavLinks
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits, compute_setpoints
@@ -130,6 +139,13 @@ class TickRecord:
     modes: list[str]
     compute_s: float = 0.0  # state estimate, law, setpoints (not the MAVLink decode or send)
     vehicle_time_s: Array | None = None  # (n,) each vehicle's time_boot of its last fix
+    control: list[str] = field(default_factory=list)  # (n,) authority state (authority.Control)
+    why: list[str] = field(default_factory=list)  # (n,) why a vehicle is (not) commanded
+    member: NDArray[np.bool_] | None = None  # (n,) flies the law: a neighbour in the graph
+    obstacle: NDArray[np.bool_] | None = None  # (n,) fresh but not flying the law
+    heard: NDArray[np.bool_] | None = None  # (n,) a position fix has arrived
+    input_hz: Array | None = None  # (n,) position fixes per second arriving
+    run_s: float = 0.0  # run time: service clock since the service started
 
 
 @dataclass(frozen=True)
@@ -177,6 +193,7 @@ def guide(
     fns: TickFunctions = NUMPY_TICK,
     warm: graph.Lambda2Warm | None = None,
     lambda2: bool = True,
+    obstacles_m: Array | None = None,
 ) -> Guidance:
     """The computation of one tick, without any MAVLink: the control law on the fresh
     vehicles' state, λ2 and V of their graph, and the setpoints within ``limits``; a planar
@@ -184,9 +201,13 @@ def guide(
 
     sub: state of the n fresh vehicles; target (3,) ENU, m; informed (n,); airspeed_mps (n,);
     fns: the numpy functions or their compiled equivalents; warm: the λ2 warm start carried
-    from tick to tick; lambda2: False to skip λ2 (NaN).
+    from tick to tick; lambda2: False to skip λ2 (NaN); obstacles_m: (m, 3) ENU positions of
+    vehicles that do not fly the law (kept clear of by APF repulsion only), or None.
     """
-    c: Controls = fns.law(sub, target, informed, params)
+    if obstacles_m is None:
+        c: Controls = fns.law(sub, target, informed, params)
+    else:
+        c = fns.law(sub, target, informed, params, obstacles_m=obstacles_m)
     lam2 = fns.lambda2(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
     Vval = fns.energy(sub, target, informed, params, c.pairs).V
     sp = fns.setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
@@ -203,13 +224,40 @@ class ServiceCounters:
     not_a_vehicle: int = 0
     rejected_setpoints: int = 0
     ticks: int = 0
+    stalls: int = 0  # ticks that came after a stall of the service itself
+    late_ticks: int = 0  # ticks dropped by the schedule (never replayed)
+    mode_requests: int = 0
+    acks: int = 0
+    refusals: int = 0  # COMMAND_ACKs other than ACCEPTED / IN_PROGRESS
+    failsafes: int = 0
+    reboots: int = 0
+    lost_to_pilot: int = 0
+
+
+@dataclass(frozen=True)
+class ReleaseReport:
+    """What :meth:`GuidanceService.release` did: ids confirmed released, ids whose release was
+    not confirmed, and the rest with the state they were left in."""
+
+    released: list[int]
+    unconfirmed: list[int]
+    left: dict[int, str]
+
+    def lines(self) -> list[str]:
+        out = [f"released (confirmed): {self.released}"]
+        if self.unconfirmed:
+            out.append(f"release NOT confirmed: {self.unconfirmed}")
+        for sid, why in sorted(self.left.items()):
+            out.append(f"left as it was: {sid} ({why})")
+        return out
 
 
 class GuidanceService:
     """The swarm controller flying vehicles over MAVLink.
 
     ``clock()`` returns the service time in seconds (wall or simulated); ``links`` is a
-    :class:`~swarm_guidance.service.link.MavLinks`; ``adapter`` an autopilot adapter.
+    :class:`~swarm_guidance.service.link.MavLinks`; ``adapter`` an autopilot adapter. Who
+    commands each vehicle is :attr:`control` (:class:`~.authority.ControlLedger`).
     """
 
     def __init__(
@@ -237,12 +285,21 @@ class GuidanceService:
         self.started_s = clock()
         self._last_heartbeat = -math.inf
         self._last_stream_request: dict[int, float] = {}
-        self._last_take_control: dict[int, float] = {}
         self.last_record: TickRecord | None = None
         self.waypoint_times: list[float] = [math.nan] * config.waypoints_m.shape[0]
         self._ref = config.origin
         self._lambda2_warm = graph.Lambda2Warm()  # λ2 of one tick starts from the last
         self._lambda2 = (0.0, -math.inf, -1)  # last λ2, when, over how many vehicles
+        self.control = ControlLedger(
+            ControlPolicy(take_control=config.take_control,
+                          prestream_s=adapter.prestream_s,
+                          min_altitude_m=config.limits.min_altitude_m),
+            adapter.control_mode, adapter.release_mode, adapter.controllable, adapter.takeable,
+            adapter.mode_name, commandable=self._commandable,
+        )  # fmt: skip
+        self.acks = AckLog()
+        self.status_texts: list[tuple[float, int, int, str]] = []
+        self._last_tick_s = -math.inf
 
     # ------------------------------------------------------------------ telemetry in
     def _track(self, sysid: int, now: float) -> VehicleTrack | None:
@@ -256,6 +313,10 @@ class GuidanceService:
                 return None
             tr = self.tracks[sysid] = VehicleTrack(sysid)
         return tr
+
+    def _for_us(self, msg: Any) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        return ts in (0, self.links.source_system)
 
     def handle(self, msg: Any, now: float) -> None:
         """Update the tracks from one decoded message (pymavlink message object)."""
@@ -272,6 +333,21 @@ class GuidanceService:
             tr = self._track(sysid, now)
             if tr is not None:
                 tr.update_heartbeat(int(msg.custom_mode), bool(msg.base_mode & 128), now)
+                self.control.heartbeat(sysid, tr.custom_mode, now)
+            return
+        if kind == "COMMAND_ACK":
+            if sysid in self.tracks and self._for_us(msg):
+                self._on_ack(sysid, int(msg.command), int(msg.result), now)
+            return
+        if kind == "STATUSTEXT":
+            if sysid in self.tracks:
+                text = msg.text if isinstance(msg.text, str) else bytes(msg.text).decode(
+                    "utf-8", "replace")  # fmt: skip
+                text = text.rstrip("\x00")
+                self.status_texts.append((now, sysid, int(msg.severity), text))
+                before = len(self.control.events)
+                self.control.status_text(sysid, int(msg.severity), text, now)
+                self.counters.failsafes += len(self.control.events) - before > 0
             return
         if kind not in ("GLOBAL_POSITION_INT", "VFR_HUD", "ATTITUDE"):
             return
@@ -290,12 +366,24 @@ class GuidanceService:
                 return
             e, n, u = pymap3d.geodetic2enu(lat, lon, alt, *self._ref)
             vel = np.array([msg.vy, msg.vx, -msg.vz], dtype=float) * 0.01
+            reboots = tr.counters.reboots
             tr.update_position(PositionFix(np.array([e, n, u], dtype=float), vel,
                                            msg.time_boot_ms * 1e-3, now))  # fmt: skip
+            if tr.counters.reboots != reboots:
+                self.counters.reboots += 1
+                self.control.reboot(sysid, now)
         elif kind == "VFR_HUD":
             tr.update_airspeed(float(msg.airspeed), now)
         else:
             tr.update_attitude(float(msg.roll), float(msg.pitch), float(msg.yaw))
+
+    def _on_ack(self, sid: int, command: int, result: int, now: float) -> None:
+        self.counters.acks += 1
+        self.acks.add(now, sid, command, result)
+        if result not in (ACCEPTED, IN_PROGRESS):
+            self.counters.refusals += 1
+        self.control.ack(sid, command, result, now)
+        self.adapter.on_ack(sid, command, result)
 
     def poll(self) -> int:
         now = self.clock()
@@ -328,58 +416,87 @@ class GuidanceService:
             and tr.fix.position_m[2] >= self.config.limits.min_altitude_m
         )  # fmt: skip
 
-    def _maybe_take_control(self, tr: VehicleTrack, now: float) -> None:
-        if not self.config.take_control or self.adapter.controllable(tr.custom_mode):
+    def _fitness(self, sid: int, now: float) -> Fitness:
+        tr = self.tracks.get(sid)
+        if tr is None:
+            return Fitness(False, False, False, math.nan, -1)
+        alt = float(tr.fix.position_m[2]) if tr.fix is not None else math.nan
+        return Fitness(math.isfinite(tr.heartbeat_s), tr.fresh(now, self.config.link_timeout_s),
+                       tr.armed, alt, tr.custom_mode)  # fmt: skip
+
+    def _authority(self, ids: Sequence[int], now: float) -> None:
+        """Advance who commands whom, and send the mode requests that result."""
+        for sid, mode in self.control.step(now, {s: self._fitness(s, now) for s in ids}):
+            for m in self.adapter.mode_messages(sid, mode):
+                self.links.send(m, sid)
+            self.counters.mode_requests += 1
+
+    def _stall_check(self, now: float) -> None:
+        """After a stall of the service (a late tick), re-read every vehicle's mode before
+        commanding: hold setpoints until a HEARTBEAT newer than the stall, and ask for one."""
+        gap = now - self._last_tick_s
+        self._last_tick_s = now
+        if not (gap > max(3.0 / self.config.rate_hz, 0.5)) or not math.isfinite(gap):
             return
-        if not self.airborne(tr):
-            return
-        if now - self._last_take_control.get(tr.system_id, -math.inf) < 1.0:
-            return
-        # PX4 wants the setpoint stream running first; the stream is sent every tick anyway.
-        for m in self.adapter.take_control_messages(tr.system_id):
-            self.links.send(m, tr.system_id)
-        self._last_take_control[tr.system_id] = now
+        self.counters.stalls += 1
+        self.control.stalled(now)
+        for sid in self.tracks:
+            if self.control.vehicles.get(sid) is not None:
+                self.links.request_heartbeat(sid)
 
     # ------------------------------------------------------------------ the control tick
     def tick(self) -> TickRecord | None:
         """Read telemetry, compute and send setpoints. Returns the tick's record (or None
-        while no vehicle is known yet)."""
+        while no vehicle of the swarm has been heard yet)."""
         self.poll()
         now = self.clock()
         t_compute = time.perf_counter()
         self._housekeeping(now)
+        self._stall_check(now)
         ids = self.ids
-        if ids is None or not all(s in self.tracks and self.tracks[s].fix for s in ids):
-            return None  # wait until every vehicle of the swarm has been heard once
+        if ids is None:
+            return None
+        self._authority(ids, now)
+        heard = np.array([s in self.tracks and self.tracks[s].fix is not None for s in ids])
+        if not heard.any():
+            return None  # nothing to guide yet (a silent vehicle never blocks the others)
         self.counters.ticks += 1
         n = len(ids)
-        tracks = [self.tracks[s] for s in ids]
-        active = np.array([t.fresh(now, self.config.link_timeout_s) for t in tracks])
-        fixes = [t.fix for t in tracks]
-        R0 = np.array([f.position_m for f in fixes])  # type: ignore[union-attr]
-        V = np.array([f.velocity_mps for f in fixes])  # type: ignore[union-attr]
-        age = np.maximum(0.0, now - np.array([f.received_s for f in fixes]))  # type: ignore[union-attr]
+        tracks = [self.tracks.get(s) for s in ids]
+        active = np.array([t is not None and t.fresh(now, self.config.link_timeout_s)
+                           for t in tracks])  # fmt: skip
+        nan3 = np.full(3, np.nan)
+        R0 = np.array([t.fix.position_m if t is not None and t.fix else nan3 for t in tracks])
+        V = np.array([t.fix.velocity_mps if t is not None and t.fix else nan3 for t in tracks])
+        rec_s = np.array([t.fix.received_s if t is not None and t.fix else now for t in tracks])
+        age = np.maximum(0.0, now - rec_s)
         R = dead_reckon(R0, V, age)  # as VehicleTrack.predicted, for all at once
         is2d = self.params.model == "2d"
         if is2d:
             V[:, 2] = 0.0
         u = np.linalg.norm(V, axis=1)
-        T = np.where(u[:, None] > 1e-6, V / np.maximum(u, 1e-6)[:, None], np.array([1.0, 0, 0]))
+        u_ok = np.isfinite(u) & (u > 1e-6)
+        T = np.where(u_ok[:, None], V / np.where(u_ok, u, 1.0)[:, None], np.array([1.0, 0, 0]))
         if is2d:
             T, N, B = initial_frame(T)
         else:
             N = np.zeros((n, 3))
             B = np.zeros((n, 3))
             for k, tr in enumerate(tracks):
-                if tr.frame is not None:
+                if tr is not None and tr.frame is not None:
                     _, N[k], B[k] = tr.frame
                 else:
                     _, Nk, Bk = initial_frame(T[k : k + 1])
                     N[k], B[k] = Nk[0], Bk[0]
         state = SwarmState(R, T, N, B, u)
         informed = np.array([s in self.config.informed for s in ids])
+        modes = [t.custom_mode if t is not None else -1 for t in tracks]
+        # neighbours fly the law; any other fresh vehicle is an obstacle to keep clear of
+        follows = [self.control.follows_law(s, m) for s, m in zip(ids, modes, strict=True)]
+        member = active & np.array(follows, dtype=bool)
+        obstacle = active & ~member
         wps = self.config.waypoints_m
-        act = np.flatnonzero(active)
+        act = np.flatnonzero(member)
         zeros = np.zeros(n)
         a, r, q = zeros.copy(), zeros.copy(), zeros.copy()
         ta, tr_, tq = (np.zeros((n, 4)) for _ in range(3))
@@ -388,33 +505,23 @@ class GuidanceService:
         commanded = np.zeros(n, dtype=bool)
         bank = np.full(n, np.nan)
         vcmd = np.full(n, np.nan)
+        send_start = math.nan
         if act.size:
             sub = SwarmState(R[act], T[act], N[act], B[act], u[act])
-            pos_seq = sub.R.copy()
-            if is2d:
-                pos_seq[:, 2] = wps[self.waypoint, 2]
-            new_wp = advance_waypoint(self.waypoint, pos_seq, informed[act], wps,
-                                      self.config.switch_radius_m)  # fmt: skip
-            if new_wp != self.waypoint:
-                self.waypoint_times[self.waypoint] = now
-                self.waypoint = new_wp
-            elif self.waypoint == wps.shape[0] - 1 and math.isnan(self.waypoint_times[-1]):
-                d = pos_seq[informed[act]] - wps[-1]
-                if d.size and float(np.min(np.einsum("ij,ij->i", d, d))) <= (
-                    self.config.switch_radius_m**2
-                ):
-                    self.waypoint_times[-1] = now
+            self._advance_waypoint(sub, informed[act], now)
             target = wps[self.waypoint].copy()
             if is2d:
                 target[2] = 0.0  # z plays no part in the planar law
-            air = np.array([tracks[k].airspeed_mps for k in act])
+            obs = R[obstacle]
+            air = np.array([tracks[k].airspeed_mps for k in act])  # type: ignore[union-attr]
             air = np.where(np.isfinite(air), air, u[act])
             period = self.config.lambda2_period_s
             if period is None:
                 period = 0.0 if act.size <= graph.DENSE_LAMBDA2_MAX else 1.0
             want = now - self._lambda2[1] >= period or act.size != self._lambda2[2]
             g = guide(sub, target, informed[act], air, self.params, self.config.limits,
-                      fns=self._fns, warm=self._lambda2_warm, lambda2=want)  # fmt: skip
+                      fns=self._fns, warm=self._lambda2_warm, lambda2=want,
+                      obstacles_m=obs if obs.size else None)  # fmt: skip
             if want:
                 self._lambda2 = (g.lambda2, now, act.size)
             c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
@@ -423,80 +530,141 @@ class GuidanceService:
             deg[act] = c.degree
             bank[act], vcmd[act] = sp.bank_rad, sp.airspeed_mps
             send_start = time.perf_counter()
-            commanded[act] = self._send_setpoints(
-                [tracks[k] for k in act], sp, air, sub.R[:, 2], now
+            mine = [k for k in range(act.size) if self.control.streams_setpoints(ids[act[k]])]
+            mine_tracks = [tracks[act[k]] for k in mine]
+            commanded[act[mine]] = self._send_setpoints(
+                mine_tracks, sp, mine, air, sub.R[:, 2], now
             )
         compute = (send_start if act.size else time.perf_counter()) - t_compute
+        vcs = [self.control.of(s) for s in ids]
         rec = TickRecord(
             compute_s=compute, t=now, ids=ids, active=active, commanded=commanded, state=state,
             a=a, r=r, q=q,
             terms_a=ta, terms_r=tr_, terms_q=tq, degree=deg, waypoint_index=self.waypoint,
             lambda2=lam2, V=Vval, bank_rad=bank, airspeed_cmd_mps=vcmd,
-            link_age_s=np.array([t.age_s(now) for t in tracks]),
-            modes=[self.adapter.mode_name(t.custom_mode) for t in tracks],
-            vehicle_time_s=np.array([t.fix.vehicle_time_s if t.fix else np.nan for t in tracks]),
+            link_age_s=np.array([t.age_s(now) if t is not None else math.inf for t in tracks]),
+            modes=[self.adapter.mode_name(m) if m >= 0 else "-" for m in modes],
+            vehicle_time_s=np.array([t.fix.vehicle_time_s if t is not None and t.fix else np.nan
+                                     for t in tracks]),
+            control=[vc.state.value for vc in vcs], why=[vc.reason for vc in vcs],
+            member=member, obstacle=obstacle, heard=heard,
+            input_hz=np.array([t.input_rate_hz(now) if t is not None else 0.0 for t in tracks]),
+            run_s=now - self.started_s,
         )  # fmt: skip
         self.last_record = rec
         return rec
+
+    def _advance_waypoint(self, sub: SwarmState, informed: NDArray[np.bool_], now: float) -> None:
+        wps = self.config.waypoints_m
+        pos_seq = sub.R.copy()
+        if self.params.model == "2d":
+            pos_seq[:, 2] = wps[self.waypoint, 2]
+        new_wp = advance_waypoint(self.waypoint, pos_seq, informed, wps,
+                                  self.config.switch_radius_m)  # fmt: skip
+        if new_wp != self.waypoint:
+            self.waypoint_times[self.waypoint] = now
+            self.waypoint = new_wp
+        elif self.waypoint == wps.shape[0] - 1 and math.isnan(self.waypoint_times[-1]):
+            d = pos_seq[informed] - wps[-1]
+            if d.size and float(np.min(np.einsum("ij,ij->i", d, d))) <= (
+                self.config.switch_radius_m**2
+            ):
+                self.waypoint_times[-1] = now
 
     def _send_setpoints(
         self,
         tracks: Sequence[VehicleTrack],
         sp: Setpoints,
+        rows: Sequence[int],
         air: Array,
         alt_now: Array,
         now: float,
     ) -> NDArray[np.bool_]:
+        """Setpoints to ``tracks``, whose rows in ``sp`` are ``rows``; True where the vehicle
+        is in the service's mode (commanded)."""
         sent = np.zeros(len(tracks), dtype=bool)
-        yaw = np.array([t.yaw_rad for t in tracks])
-        for k, tr in enumerate(tracks):
-            if not self._commandable(tr.system_id):
-                continue
-            self._maybe_take_control(tr, now)
+        for j, (k, tr) in enumerate(zip(rows, tracks, strict=True)):
             if not sp.valid[k]:
                 self.counters.rejected_setpoints += 1
                 continue
             vs = VehicleSetpoint(
                 bank_rad=float(sp.bank_rad[k]), pitch_rad=float(sp.pitch_rad[k]),
                 airspeed_mps=float(sp.airspeed_mps[k]), climb_mps=float(sp.climb_mps[k]),
-                altitude_m=float(sp.altitude_m[k]), yaw_rad=float(yaw[k]),
+                altitude_m=float(sp.altitude_m[k]), yaw_rad=float(tr.yaw_rad),
                 airspeed_now_mps=float(air[k]), origin_alt_m=float(self._ref[2]),
                 altitude_now_m=float(alt_now[k]),
             )  # fmt: skip
             if not vs.finite():
                 self.counters.rejected_setpoints += 1
                 continue
-            # PX4 needs the stream before OFFBOARD; ArduPlane ignores it outside GUIDED.
             for m in self.adapter.setpoint_messages(tr.system_id, vs, now):
                 self.links.send(m, tr.system_id)
-            sent[k] = self.adapter.controllable(tr.custom_mode)
+            sent[j] = self.control.commanded(tr.system_id)
         return sent
 
     # ------------------------------------------------------------------ shutdown
-    def release(self) -> list[int]:
-        """Hand every vehicle this instance may command back to loiter. Returns their ids."""
-        done = []
-        for sid in self.ids or tuple(self.tracks):
-            if not self._commandable(sid):
-                continue
-            for m in self.adapter.release_messages(sid):
+    def release(
+        self,
+        wait: Callable[[float], None] | None = None,
+        timeout_s: float = 5.0,
+    ) -> ReleaseReport:
+        """Hand back every vehicle the service took and that is still in its mode, confirmed
+        by COMMAND_ACK and HEARTBEAT, asking again (bounded) where no answer comes.
+
+        ``wait(seconds)`` lets time pass between polls (sleep on the wall clock, or fly the
+        simulation in lock-step); None sends the requests once and does not wait. Vehicles
+        the service never took, or that someone else took from it, are left as they are.
+        """
+        now = self.clock()
+        ids = list(self.ids or tuple(self.tracks))
+        modes = {s: t.custom_mode for s, t in self.tracks.items()}
+        todo = self.control.begin_release(now, modes)
+        for sid in todo:
+            for m in self.adapter.mode_messages(sid, self.control.release_mode):
                 self.links.send(m, sid)
-            done.append(sid)
-        return done
+            self.counters.mode_requests += 1
+        if wait is not None:
+            deadline = now + timeout_s
+            while self.control.releasing() and self.clock() < deadline:
+                wait(0.05)
+                self.poll()
+                t = self.clock()
+                fit = {s: self._fitness(s, t) for s in self.control.releasing()}
+                for sid, mode in self.control.step(t, fit):
+                    for m in self.adapter.mode_messages(sid, mode):
+                        self.links.send(m, sid)
+                    self.counters.mode_requests += 1
+        self.control.finish_release(self.clock())
+        summary = self.control.summary(ids)
+        left = {s: f"{self.control.of(s).state.value}: {self.control.of(s).reason}"
+                for s in ids if self.control.of(s).state not in (Control.RELEASED,
+                                                                 Control.UNCONFIRMED)}  # fmt: skip
+        return ReleaseReport(summary.get("released", []), summary.get("unconfirmed", []), left)
 
 
 def status_table(rec: TickRecord) -> str:
-    """The live status table: one row per vehicle."""
-    head = (f"t={rec.t:8.2f}s  waypoint {rec.waypoint_index + 1}  λ2={rec.lambda2:5.2f}  "
-            f"active {int(rec.active.sum())}/{len(rec.ids)}")  # fmt: skip
-    rows = [head, " sys  link age  mode       nbrs      a      r      q   bank  V_cmd  cmd"]
+    """The live status table: one row per vehicle, with why a vehicle is not commanded."""
+    n_cmd = int(rec.commanded.sum())
+    head = (f"t={rec.run_s:8.2f}s  waypoint {rec.waypoint_index + 1}  λ2={rec.lambda2:5.2f}  "
+            f"fresh {int(rec.active.sum())}/{len(rec.ids)}  commanded {n_cmd}")  # fmt: skip
+    rows = [head, " sys  link age   in Hz  mode       nbrs      a      r      q   bank  V_cmd"
+                  "  control"]  # fmt: skip
     for k, sid in enumerate(rec.ids):
         age = rec.link_age_s[k]
+        hz = rec.input_hz[k] if rec.input_hz is not None else math.nan
+        if rec.commanded[k]:
+            ctl = "yes"
+        else:
+            state = rec.control[k] if rec.control else "-"
+            why = rec.why[k] if rec.why else ""
+            ctl = f"no: {state}" + (f" ({why})" if why and why != state else "")
+            if rec.obstacle is not None and rec.obstacle[k]:
+                ctl += " [obstacle]"
         rows.append(
-            f"{sid:4d}  {age:7.2f}s  {rec.modes[k]:<9} {int(rec.degree[k]):4d} "
+            f"{sid:4d}  {age:7.2f}s  {hz:6.1f}  {rec.modes[k]:<9} {int(rec.degree[k]):4d} "
             f"{rec.a[k]:6.2f} {rec.r[k]:6.3f} {rec.q[k]:6.3f} "
             f"{math.degrees(rec.bank_rad[k]):6.1f} "
-            f"{rec.airspeed_cmd_mps[k]:6.1f}  {'yes' if rec.commanded[k] else ' - '}"
+            f"{rec.airspeed_cmd_mps[k]:6.1f}  {ctl}"
             + ("" if rec.active[k] else "  STALE")
         )
     return "\n".join(rows)

@@ -8,6 +8,7 @@ transport, and answers whether the vehicle is fresh. Times are the service clock
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,6 +22,11 @@ Array = NDArray[np.float64]
 MAX_SPEED_MPS = 150.0
 MAX_ABS_LOCAL_M = 1.0e6
 MAX_ALT_M = 20_000.0
+#: A fix whose vehicle clock is this much behind the last one is a reboot, not a late datagram
+#: (a datagram that late would be far beyond any link timeout anyway), s.
+REBOOT_BACKSTEP_S = 3.0
+#: Window over which the arriving position rate is measured, s.
+RATE_WINDOW_S = 2.0
 
 
 @dataclass(frozen=True)
@@ -44,6 +50,7 @@ class Counters:
     rejected_airspeed: int = 0
     rejected_attitude: int = 0
     out_of_order: int = 0
+    reboots: int = 0
 
 
 @dataclass
@@ -62,6 +69,7 @@ class VehicleTrack:
     heartbeat_s: float = -math.inf
     frame: tuple[Array, Array, Array] | None = None
     counters: Counters = field(default_factory=Counters)
+    fix_times_s: deque[float] = field(default_factory=deque, repr=False)
 
     def update_position(self, fix: PositionFix) -> bool:
         """Take a position fix if it is finite and plausible; carry the frame. True if taken."""
@@ -75,8 +83,14 @@ class VehicleTrack:
             self.counters.rejected_position += 1
             return False
         if self.fix is not None and fix.vehicle_time_s < self.fix.vehicle_time_s:
-            self.counters.out_of_order += 1  # an old datagram arriving late
-            return False
+            if fix.vehicle_time_s < self.fix.vehicle_time_s - REBOOT_BACKSTEP_S:
+                # its clock restarted: a rebooted autopilot, start the track afresh
+                self.counters.reboots += 1
+                self.fix, self.frame = None, None
+                self.fix_times_s.clear()
+            else:
+                self.counters.out_of_order += 1  # an old datagram arriving late
+                return False
         speed = float(np.linalg.norm(v))
         if speed >= MIN_SPEED_FOR_DIRECTION:
             T = (v / speed)[None, :]
@@ -86,7 +100,20 @@ class VehicleTrack:
             else:
                 self.frame = transport_one(self.frame, T[0])
         self.fix = fix
+        ft = self.fix_times_s
+        ft.append(fix.received_s)
+        while ft and ft[0] < fix.received_s - RATE_WINDOW_S:
+            ft.popleft()
         return True
+
+    def input_rate_hz(self, now_s: float) -> float:
+        """Position fixes per second that arrived over the last RATE_WINDOW_S (0 if none)."""
+        ft = self.fix_times_s
+        while ft and ft[0] < now_s - RATE_WINDOW_S:
+            ft.popleft()
+        if len(ft) < 2 or ft[-1] <= ft[0]:
+            return 0.0
+        return (len(ft) - 1) / (ft[-1] - ft[0])
 
     def update_airspeed(self, airspeed_mps: float, now_s: float) -> bool:
         if not (math.isfinite(airspeed_mps) and 0.0 <= airspeed_mps < MAX_SPEED_MPS):

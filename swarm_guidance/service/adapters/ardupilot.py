@@ -40,6 +40,8 @@ MASK_ALTITUDE_ONLY = 1 | 2 | 8 | 16 | 32 | 64 | 128 | 256 | 1024 | 2048
 MODES = {0: "MANUAL", 1: "CIRCLE", 2: "STABILIZE", 5: "FBWA", 6: "FBWB", 10: "AUTO", 11: "RTL",
          12: "LOITER", 15: "GUIDED"}  # fmt: skip
 GUIDED, LOITER = 15, 12
+#: Modes the service may take a vehicle from: autonomous flight, not a pilot's hands.
+TAKEABLE = frozenset({1, 10, 12})  # CIRCLE, AUTO, LOITER
 
 
 @dataclass
@@ -55,7 +57,13 @@ class ArduPlaneAdapter:
     speed_step_mps: float = 0.2
     speed_accel_mps2: float = 0.0  # param3 of GUIDED_CHANGE_SPEED; 0 = autopilot default
     name: str = "ardupilot"
+    control_mode: int = GUIDED
+    release_mode: int = LOITER
+    prestream_s: float = 0.0
     _last_speed: dict[int, tuple[float, float]] = field(default_factory=dict, repr=False)
+    #: The last speed each vehicle refused (DENIED: outside AIRSPEED_MIN..MAX): not sent
+    #: again until the wanted speed moves away from it.
+    refused_speed: dict[int, float] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.strategy not in ("attitude", "tecs"):
@@ -94,6 +102,11 @@ class ArduPlaneAdapter:
     def _speed_due(self, target_system: int, airspeed: float, now_s: float) -> bool:
         """A new GUIDED_CHANGE_SPEED when none was sent, when the speed changed enough after
         the minimum period, or as a refresh every four periods."""
+        refused = self.refused_speed.get(target_system)
+        if refused is not None:
+            if abs(airspeed - refused) < self.speed_step_mps:
+                return False
+            del self.refused_speed[target_system]
         last = self._last_speed.get(target_system)
         if last is None:
             return True
@@ -101,16 +114,28 @@ class ArduPlaneAdapter:
         changed = abs(airspeed - last[1]) >= self.speed_step_mps
         return (elapsed >= self.speed_period_s and changed) or elapsed >= 4 * self.speed_period_s
 
-    def take_control_messages(self, target_system: int) -> list[Any]:
+    def mode_messages(self, target_system: int, custom_mode: int) -> list[Any]:
+        # GUIDED_CHANGE_SPEED lasts only until the mode changes: send it anew afterwards
         self._last_speed.pop(target_system, None)
-        return [_set_mode(target_system, GUIDED)]
+        return [_set_mode(target_system, custom_mode)]
+
+    def take_control_messages(self, target_system: int) -> list[Any]:
+        return self.mode_messages(target_system, GUIDED)
 
     def release_messages(self, target_system: int) -> list[Any]:
-        self._last_speed.pop(target_system, None)
-        return [_set_mode(target_system, LOITER)]
+        return self.mode_messages(target_system, LOITER)
 
     def controllable(self, custom_mode: int) -> bool:
         return custom_mode == GUIDED
+
+    def takeable(self, custom_mode: int) -> bool:
+        return custom_mode in TAKEABLE
+
+    def on_ack(self, target_system: int, command: int, result: int) -> None:
+        if command == mav.MAV_CMD_GUIDED_CHANGE_SPEED and result not in (0, 5):
+            last = self._last_speed.get(target_system)
+            if last is not None:
+                self.refused_speed[target_system] = last[1]
 
     def mode_name(self, custom_mode: int) -> str:
         return MODES.get(custom_mode, f"mode {custom_mode}")

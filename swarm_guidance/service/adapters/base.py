@@ -179,9 +179,19 @@ class Adapter(Protocol):
     """What the service needs of an autopilot dialect."""
 
     name: str
+    #: The custom mode the setpoints need (GUIDED, OFFBOARD) and the one a vehicle is handed
+    #: back in (LOITER), as HEARTBEAT.custom_mode shows them.
+    control_mode: int
+    release_mode: int
+    #: Seconds of setpoint stream the autopilot wants before it accepts control_mode.
+    prestream_s: float
 
     def setpoint_messages(self, target_system: int, sp: VehicleSetpoint, now_s: float) -> list[Any]:
         """Messages that put ``sp`` into effect on the vehicle (may be empty this tick)."""
+        ...
+
+    def mode_messages(self, target_system: int, custom_mode: int) -> list[Any]:
+        """Messages that ask the vehicle to switch to ``custom_mode`` (acknowledged)."""
         ...
 
     def take_control_messages(self, target_system: int) -> list[Any]:
@@ -194,6 +204,15 @@ class Adapter(Protocol):
 
     def controllable(self, custom_mode: int) -> bool:
         """Whether a vehicle in ``custom_mode`` (HEARTBEAT) takes our setpoints."""
+        ...
+
+    def takeable(self, custom_mode: int) -> bool:
+        """Whether the service may take a vehicle flying in ``custom_mode`` (an autonomous
+        mode such as loiter; never a pilot's manual mode, a take-off, a landing or a return)."""
+        ...
+
+    def on_ack(self, target_system: int, command: int, result: int) -> None:
+        """A COMMAND_ACK for one of this adapter's commands (a refusal is not retried blindly)."""
         ...
 
     def mode_name(self, custom_mode: int) -> str: ...

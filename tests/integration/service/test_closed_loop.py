@@ -185,12 +185,18 @@ def test_companion_mode_commands_only_its_own_vehicle_and_hears_the_others():
     modes = {}
 
     def on_tick(loop, rec):
+        if loop.sim.time_s < 0.1:  # vehicles 1 and 2 are guided by companions of their own
+            loop.runner.autopilots[0].set_mode(GUIDED)
+            loop.runner.autopilots[1].set_mode(GUIDED)
         modes["last"] = [ap.mode for ap in loop.runner.autopilots]
 
     run = fly(sc, FlyOptions(duration_s=6.0, base_port=27760, vehicle=3), on_tick=on_tick)
     LOITER = 12
-    assert modes["last"] == [LOITER, LOITER, GUIDED, LOITER, LOITER, LOITER]
-    assert run.active[-20:].all()  # every vehicle's telemetry is in its graph
-    commanded = run.service.last_record.commanded
-    assert commanded.tolist() == [False, False, True, False, False, False]
-    assert (run.service.last_record.degree == 5).all()
+    assert modes["last"] == [GUIDED, GUIDED, GUIDED, LOITER, LOITER, LOITER]
+    assert run.active[-20:].all()  # every vehicle's telemetry is heard
+    rec = run.service.last_record
+    assert rec.commanded.tolist() == [False, False, True, False, False, False]
+    # the guided ones fly the law together; the loitering ones are obstacles to them
+    assert rec.member.tolist() == [True, True, True, False, False, False]
+    assert rec.obstacle.tolist() == [False, False, False, True, True, True]
+    assert (rec.degree[:3] == 2).all()

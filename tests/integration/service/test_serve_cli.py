@@ -21,12 +21,22 @@ def _reader(proc, lines):
         lines.append((time.monotonic(), line))
 
 
+def _wait_for(cond, timeout_s: float, what: str, lines) -> None:
+    """Poll ``cond()`` until it holds; fail after ``timeout_s`` showing the last lines."""
+    deadline = time.monotonic() + timeout_s
+    while not cond():
+        if time.monotonic() > deadline:
+            tail = "".join(line for _, line in list(lines)[-8:])
+            raise AssertionError(f"timed out waiting for {what}:\n{tail}")
+        time.sleep(0.05)
+
+
 def test_serve_takes_control_flies_and_hands_back_on_ctrl_c(tmp_path):
     base = 26760
     sim = subprocess.Popen(
         [str(BIN / "flight-sim"), "--count", "3", "--base-port", str(base), "--speedup", "1",
          "--ring-counts", "3", "--ring-radii", "60", "--ring-altitudes", "100",
-         "--home=-35.363261,149.165230,584", "--status-interval", "0.5", "--duration", "60"],
+         "--home=-35.363261,149.165230,584", "--status-interval", "0.5", "--duration", "120"],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     sim_lines: list = []
@@ -35,7 +45,8 @@ def test_serve_takes_control_flies_and_hands_back_on_ctrl_c(tmp_path):
     connects = [a for i in range(3) for a in ("--connect", f"udpout:127.0.0.1:{base + 10 * i}")]
     serve = None
     try:
-        time.sleep(1.5)
+        _wait_for(lambda: any("LOITER" in line for _, line in sim_lines), 30, "flight-sim",
+                  sim_lines)  # fmt: skip
         serve = subprocess.Popen(
             [str(BIN / "swarm-guidance"), "serve", "--mission",
              "scenarios/missions/thesis-2d.plan", "--scenario", "scenarios/thesis/2d-run1.toml",
@@ -45,28 +56,52 @@ def test_serve_takes_control_flies_and_hands_back_on_ctrl_c(tmp_path):
         )  # fmt: skip
         serve_lines: list = []
         threading.Thread(target=_reader, args=(serve, serve_lines), daemon=True).start()
-        time.sleep(7.0)
-        guided = [line for _, line in sim_lines if line.count("GUIDED") == 3]
-        assert guided, "".join(line for _, line in sim_lines[-5:])
+        # the law is compiled before any vehicle is taken, however cold the cache
+        _wait_for(lambda: any("serving" in line for _, line in serve_lines), 90, "serving",
+                  serve_lines)  # fmt: skip
+        t_serving = time.monotonic()
+        _wait_for(lambda: any(line.count("GUIDED") == 3 for t, line in sim_lines
+                              if t > t_serving), 20, "three aircraft in GUIDED", sim_lines)
+        _wait_for(lambda: any("commanded 3" in line for _, line in serve_lines), 20,
+                  "three vehicles commanded", serve_lines)  # fmt: skip
+        t_guided = time.monotonic()
+        _wait_for(lambda: time.monotonic() > t_guided + 3.0 or serve.poll() is not None, 10,
+                  "a few seconds of guidance", serve_lines)  # fmt: skip
         status = "".join(line for _, line in serve_lines)
         assert "waypoint 1" in status  # the live status table ...
         assert " yes" in status  # ... shows the vehicles commanded
+        assert "taken" in status  # ... and the events
         t_stop = time.monotonic()
         serve.send_signal(signal.SIGINT)
-        assert serve.wait(timeout=20) == 0
-        assert any("released [1, 2, 3]" in line for _, line in serve_lines)
-        time.sleep(2.0)
-        after = [line for t, line in sim_lines if t > t_stop + 1.0]
-        assert after
-        assert all(line.count("LOITER") == 3 for line in after[-2:]), after[-2:]
+        assert serve.wait(timeout=30) == 0
+        text = "".join(line for _, line in serve_lines)
+        assert "released (confirmed): [1, 2, 3]" in text, text[-2000:]
+        assert "run summary:" in text
+        _wait_for(lambda: any(line.count("LOITER") == 3 for t, line in sim_lines
+                              if t > t_stop), 10, "three aircraft back in LOITER", sim_lines)
         crit = json.loads((out / "criteria.json").read_text())
         assert crit["criteria"][0]["passed"]  # no collision
+        assert crit["release"]["released"] == [1, 2, 3]
         z = np.load(out / "trajectory.npz")
         assert z["R"].shape[1] == 3
-        assert z["t"][-1] > 4.0
+        assert z["t"][-1] > 2.0
         assert (out / "service.tlog").stat().st_size > 10_000
+        kinds = [json.loads(x)["kind"] for x in (out / "events.jsonl").read_text().splitlines()]
+        assert kinds.count("taken") == 3 and kinds.count("released") == 3
     finally:
         for p in (serve, sim):
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait(timeout=10)
+
+
+def test_a_bad_mission_file_exits_1_naming_the_file(tmp_path):
+    bad = tmp_path / "bad.plan"
+    bad.write_text('{"fileType": "Plan", "mission": {"items": [}}')
+    done = subprocess.run(
+        [str(BIN / "swarm-guidance"), "serve", "--mission", str(bad), "--informed", "1",
+         "--connect", "udpout:127.0.0.1:9"],
+        cwd=ROOT, capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 1, done.stderr
+    assert "bad.plan" in done.stderr
