@@ -76,3 +76,31 @@ def test_signing_key_file(tmp_path):
         read_signing_key(k)
     with pytest.raises(LinkError, match="cannot read"):
         read_signing_key(tmp_path / "missing")
+
+
+def test_a_clock_that_restarts_is_a_reboot_and_the_track_starts_afresh():
+    from swarm_guidance.service.telemetry import PositionFix, VehicleTrack
+
+    tr = VehicleTrack(1)
+    v = np.array([10.0, 0.0, 0.0])
+    for k in range(5):
+        assert tr.update_position(PositionFix(np.array([k, 0.0, 100.0]), v, 100.0 + k, k))
+    # a datagram one second late: rejected as out of order
+    assert not tr.update_position(PositionFix(np.array([0.0, 0, 100]), v, 103.0, 5.0))
+    assert tr.counters.out_of_order == 1 and tr.counters.reboots == 0
+    # the clock restarted: a reboot, taken, and later fixes are taken too
+    assert tr.update_position(PositionFix(np.array([9.0, 0, 100]), v, 0.5, 6.0))
+    assert tr.counters.reboots == 1
+    assert tr.update_position(PositionFix(np.array([10.0, 0, 100]), v, 0.6, 6.1))
+    assert tr.fix.vehicle_time_s == 0.6
+
+
+def test_the_input_rate_is_the_rate_fixes_arrive():
+    from swarm_guidance.service.telemetry import PositionFix, VehicleTrack
+
+    tr = VehicleTrack(1)
+    v = np.array([10.0, 0.0, 0.0])
+    for k in range(41):  # 20 Hz for 2 s
+        tr.update_position(PositionFix(np.array([k * 0.5, 0, 100]), v, k * 0.05, k * 0.05))
+    assert abs(tr.input_rate_hz(2.0) - 20.0) < 1e-9
+    assert tr.input_rate_hz(10.0) == 0.0  # nothing for longer than the window
