@@ -162,6 +162,10 @@ class ControlLedger:
     def _event(self, now: float, sid: int, kind: str, text: str) -> None:
         self.events.append(Event(now, sid, kind, text))
 
+    def note(self, now: float, sid: int, kind: str, text: str) -> None:
+        """An event of the service's own (streams, refused commands) for the same log."""
+        self._event(now, sid, kind, text)
+
     def new_events(self) -> list[Event]:
         """Events since the last call."""
         out = self.events[self._unread :]

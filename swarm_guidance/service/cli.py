@@ -208,6 +208,17 @@ def run_summary(service: Any, recorder: Any, links: Any) -> list[str]:
     return out
 
 
+def _switch_radius(args: argparse.Namespace, params: Any, limits: Any) -> float:
+    """--switch-radius, or the larger of 20 m and the turn radius V^2 / (g tan(bank_max)) at
+    the cruise speed (no smaller than the airspeed floor): a radius an aircraft can meet."""
+    if args.switch_radius is not None:
+        if not args.switch_radius > 0:
+            raise ScenarioError(f"--switch-radius must be > 0, got {args.switch_radius}")
+        return float(args.switch_radius)
+    v = max(params.agent.cruise_speed, limits.min_airspeed_mps)
+    return max(20.0, v * v / (9.80665 * math.tan(limits.bank_limit_rad())))
+
+
 def _serve(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -251,7 +262,8 @@ def _serve(args: argparse.Namespace) -> int:
             params=params, waypoints_m=waypoints, origin=origin_t,
             informed=frozenset(_ids(args.informed, "informed")),
             vehicles=tuple(_ids(args.vehicles, "vehicles")) if args.vehicles else None,
-            vehicle=args.vehicle, switch_radius_m=args.switch_radius, limits=limits,
+            vehicle=args.vehicle, switch_radius_m=_switch_radius(args, params, limits),
+            switch_rule=args.switch_rule, limits=limits,
             rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
             lambda2_period_s=args.lambda2_period,
         )  # fmt: skip
@@ -417,7 +429,13 @@ def register(sub: Any) -> None:
     s.add_argument("--rate", type=float, default=20.0, help="control rate, Hz (default 20)")
     s.add_argument("--scenario", help="scenario TOML to take gains and agent limits from")
     s.add_argument("--model", choices=("2d", "3d"), help="override the scenario's model")
-    s.add_argument("--switch-radius", type=float, default=20.0, help="waypoint switch radius, m")
+    s.add_argument("--switch-radius", type=float, default=None,
+                   help="waypoint switch radius, m (default: the larger of 20 m and the turn "
+                        "radius at cruise speed and the bank limit)")
+    s.add_argument("--switch-rule", choices=("pass", "horizontal", "sphere"), default="pass",
+                   help="pass (default): within the horizontal radius or past the line through "
+                        "the waypoint perpendicular to the leg, as ArduPlane; horizontal; "
+                        "sphere: the thesis's 3D radius")  # fmt: skip
     s.add_argument("--timeout", type=float, default=1.0, help="link timeout, s (default 1)")
     s.add_argument("--lambda2-period", dest="lambda2_period", type=float, metavar="S",
                    help="recompute the λ2 diagnostic every S seconds (0: every tick; default: "

@@ -62,6 +62,9 @@ class FlyOptions:
     #: Aircraft i's ground-station link on gcs_base_port + 10 i (None: no such link): a
     #: pilot, or a test playing one, changes modes there while the service flies.
     gcs_base_port: int | None = None
+    #: How the flown swarm counts a waypoint (mission.sequencing.SWITCH_RULES); the
+    #: kinematic runs keep the thesis's sphere.
+    switch_rule: str = "pass"
 
 
 @dataclass
@@ -124,7 +127,8 @@ class ClosedLoop:
         self.config = ServiceConfig(
             params=sc.params, waypoints_m=waypoints, origin=opts.home,
             informed=frozenset(int(k) + 1 for k in np.flatnonzero(sc.informed)), vehicles=ids,
-            switch_radius_m=sc.switch_radius_m, limits=opts.limits, rate_hz=opts.rate_hz,
+            switch_radius_m=sc.switch_radius_m, switch_rule=opts.switch_rule,
+            limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
             stream_rate_hz=opts.stream_rate_hz, vehicle=opts.vehicle,
         )  # fmt: skip

@@ -9,6 +9,7 @@ service does not use are dropped and counted, never raised.
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import os
 import socket
@@ -53,6 +54,39 @@ def read_signing_key(path: str | Path) -> bytes:
     except ValueError:
         pass
     return hashlib.sha256(text.encode("utf-8")).digest()
+
+
+#: A new signing stream may start at most this far (10 µs units: one minute) behind the
+#: newest timestamp known, as the MAVLink 2 signing specification allows.
+NEW_STREAM_SLACK = 6_000_000
+
+
+def check_signature(mav: Any, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """MAVLink 2 signature check with the signature verified *before* the stream timestamp is
+    taken: a forged frame (bad signature) carrying a timestamp far ahead can then never make
+    the genuine frames of that stream look old and lock the vehicle out.
+
+    msgbuf: the whole frame, its last 13 bytes the signature block (link id, 48-bit
+    timestamp, 48-bit signature).
+    """
+    sig = mav.signing
+    h = hashlib.sha256()
+    h.update(sig.secret_key)
+    h.update(msgbuf[:-6])
+    if h.digest()[:6] != bytes(msgbuf[-6:]):
+        return False
+    link_id = msgbuf[-13]
+    timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+    key = (link_id, src_system, src_component)
+    last = sig.stream_timestamps.get(key)
+    if last is not None:
+        if timestamp <= last:
+            return False  # replayed, or older than what this stream already sent
+    elif timestamp + NEW_STREAM_SLACK < sig.timestamp:
+        return False  # a "new" stream far older than the clock: a replay of an old capture
+    sig.stream_timestamps[key] = timestamp
+    sig.timestamp = max(sig.timestamp, timestamp)
+    return True
 
 
 @dataclass
@@ -108,6 +142,7 @@ class MavLinks:
         if not connections:
             raise LinkError("no connection given")
         self.conns: list[Any] = []
+        self._stream_timestamps: dict[tuple[int, int, int], int] = {}
         for c in connections:
             try:
                 conn = mavutil.mavlink_connection(
@@ -128,6 +163,10 @@ class MavLinks:
             if signing_key is not None:
                 # no allow_unsigned_callback: unsigned and badly signed input is rejected
                 conn.setup_signing(signing_key, sign_outgoing=True)
+                # one record of stream timestamps for the whole network: a frame taken on one
+                # link and replayed into another is as old there as here
+                conn.mav.signing.stream_timestamps = self._stream_timestamps
+                conn.mav.check_signature = functools.partial(check_signature, conn.mav)
             self.conns.append(conn)
         self.names = list(connections)
         self.route: dict[int, int] = {}

@@ -28,7 +28,7 @@ import numpy as np
 import pymap3d
 from numpy.typing import NDArray
 
-from mission.sequencing import advance_waypoint
+from mission.sequencing import SWITCH_RULES, advance_waypoint, reached
 from swarm_guidance import graph
 from swarm_guidance.control import Controls, compute_controls
 from swarm_guidance.energy import Energy, energy
@@ -36,7 +36,9 @@ from swarm_guidance.params import ControllerParams
 from swarm_guidance.service.adapters import Adapter, VehicleSetpoint
 from swarm_guidance.service.authority import (
     ACCEPTED,
+    CMD_DO_SET_MODE,
     IN_PROGRESS,
+    RESULT_NAMES,
     AckLog,
     Control,
     ControlLedger,
@@ -45,11 +47,20 @@ from swarm_guidance.service.authority import (
 )
 from swarm_guidance.service.frames import dead_reckon, initial_frame
 from swarm_guidance.service.link import MavLinks
-from swarm_guidance.service.setpoints import Setpoints, VehicleLimits, compute_setpoints
+from swarm_guidance.service.setpoints import (
+    Setpoints,
+    VehicleLimits,
+    compute_setpoints,
+    integrate_altitude,
+)
 from swarm_guidance.service.telemetry import PositionFix, VehicleTrack
 from swarm_guidance.state import SwarmState
 
 Array = NDArray[np.float64]
+
+#: Commands the service sends, by MAV_CMD id, for messages.
+COMMAND_NAMES = {176: "DO_SET_MODE", 511: "SET_MESSAGE_INTERVAL", 512: "REQUEST_MESSAGE",
+                 43000: "GUIDED_CHANGE_SPEED"}  # fmt: skip
 
 #: MAV_TYPE values of aircraft the service may guide (fixed wing and its VTOL variants).
 FIXED_WING_TYPES = frozenset({1, 19, 20, 21, 22, 23, 24, 25})
@@ -72,6 +83,11 @@ class ServiceConfig:
     vehicles: tuple[int, ...] | None = None
     vehicle: int | None = None
     switch_radius_m: float = 20.0
+    #: mission.sequencing.SWITCH_RULES: "pass" counts a waypoint as ArduPlane does (within the
+    #: horizontal radius, or past the line through it perpendicular to the leg).
+    switch_rule: str = "pass"
+    #: The altitude target (the law's own trajectory) stays within this of the aircraft, m.
+    altitude_leash_m: float = 40.0
     limits: VehicleLimits = field(default_factory=VehicleLimits)
     rate_hz: float = 20.0
     link_timeout_s: float = 1.0
@@ -98,6 +114,10 @@ class ServiceConfig:
             raise ValueError(f"engine must be auto, kernel or reference, got {self.engine!r}")
         if self.lambda2_period_s is not None and not (self.lambda2_period_s >= 0.0):
             raise ValueError(f"lambda2_period_s must be >= 0, got {self.lambda2_period_s}")
+        if self.switch_rule not in SWITCH_RULES:
+            raise ValueError(f"switch_rule must be one of {SWITCH_RULES}, got {self.switch_rule!r}")
+        if not self.altitude_leash_m > 0:
+            raise ValueError("altitude_leash_m must be > 0")
         if self.engine == "kernel" and self.params.extensions.active:
             raise ValueError("the kernel implements the thesis law only: use engine reference")
 
@@ -145,6 +165,7 @@ class TickRecord:
     obstacle: NDArray[np.bool_] | None = None  # (n,) fresh but not flying the law
     heard: NDArray[np.bool_] | None = None  # (n,) a position fix has arrived
     input_hz: Array | None = None  # (n,) position fixes per second arriving
+    streams_confirmed: NDArray[np.bool_] | None = None  # (n,) the asked rate arrives
     run_s: float = 0.0  # run time: service clock since the service started
 
 
@@ -234,6 +255,26 @@ class ServiceCounters:
     lost_to_pilot: int = 0
 
 
+#: Telemetry streams: the position rate must reach this share of the asked rate over the
+#: confirmation window; requests are repeated from STREAM_RETRY_S, backing off to at most
+#: STREAM_RETRY_MAX_S; after STREAM_WARN_TRIES the operator is told.
+STREAM_CONFIRM_SHARE = 0.7
+STREAM_CONFIRM_WINDOW_S = 1.0
+STREAM_RETRY_S = 1.0
+STREAM_RETRY_MAX_S = 5.0
+STREAM_WARN_TRIES = 4
+
+
+@dataclass
+class StreamState:
+    """Where the telemetry request to one vehicle stands."""
+
+    requested_s: float = -math.inf
+    tries: int = 0
+    confirmed: bool = False
+    confirmed_s: float = -math.inf
+
+
 @dataclass(frozen=True)
 class ReleaseReport:
     """What :meth:`GuidanceService.release` did: ids confirmed released, ids whose release was
@@ -284,7 +325,7 @@ class GuidanceService:
         self.counters = ServiceCounters()
         self.started_s = clock()
         self._last_heartbeat = -math.inf
-        self._last_stream_request: dict[int, float] = {}
+        self._streams: dict[int, StreamState] = {}
         self.last_record: TickRecord | None = None
         self.waypoint_times: list[float] = [math.nan] * config.waypoints_m.shape[0]
         self._ref = config.origin
@@ -298,6 +339,9 @@ class GuidanceService:
             adapter.mode_name, commandable=self._commandable,
         )  # fmt: skip
         self.acks = AckLog()
+        self._leg_start: Array | None = None  # where the current leg began (switch rule)
+        #: each vehicle's altitude target (the law's own trajectory) and when it was set
+        self._alt_target: dict[int, tuple[float, float]] = {}
         self.status_texts: list[tuple[float, int, int, str]] = []
         self._last_tick_s = -math.inf
 
@@ -382,6 +426,9 @@ class GuidanceService:
         self.acks.add(now, sid, command, result)
         if result not in (ACCEPTED, IN_PROGRESS):
             self.counters.refusals += 1
+            if command != CMD_DO_SET_MODE:
+                self.control.note(now, sid, "ack", f"command {COMMAND_NAMES.get(command, command)}"
+                                  f" refused: {RESULT_NAMES.get(result, result)}")  # fmt: skip
         self.control.ack(sid, command, result, now)
         self.adapter.on_ack(sid, command, result)
 
@@ -401,10 +448,38 @@ class GuidanceService:
             self.ids = tuple(sorted(self.tracks))
         for sid in self.ids or tuple(self.tracks):
             tr = self.tracks.get(sid)
-            fresh = tr is not None and tr.fresh(now, self.config.link_timeout_s)
-            if not fresh and now - self._last_stream_request.get(sid, -math.inf) >= 2.0:
-                self.links.request_streams(sid, self.config.stream_rate_hz)
-                self._last_stream_request[sid] = now
+            if tr is not None:
+                self._confirm_streams(tr, now)
+
+    def _confirm_streams(self, tr: VehicleTrack, now: float) -> None:
+        """Ask a vehicle for its telemetry once it has been heard (a request sent before the
+        link knows its peer is lost), measure the position rate that arrives, and ask again
+        (backing off) until it holds; say when it is confirmed, and when it is not."""
+        want = self.config.stream_rate_hz
+        st = self._streams.setdefault(tr.system_id, StreamState())
+        rate = tr.input_rate_hz(now, STREAM_CONFIRM_WINDOW_S)
+        holds = rate >= STREAM_CONFIRM_SHARE * want
+        if holds and now - st.requested_s >= STREAM_CONFIRM_WINDOW_S:
+            if not st.confirmed:
+                st.confirmed, st.confirmed_s = True, now
+                self.control.note(now, tr.system_id, "streams",
+                                  f"position telemetry confirmed at {rate:.0f} Hz")  # fmt: skip
+            return
+        if st.confirmed and not holds and now - st.confirmed_s > STREAM_CONFIRM_WINDOW_S:
+            st.confirmed, st.tries = False, 0  # it fell (a reboot resets the rates): ask again
+            self.control.note(now, tr.system_id, "streams",
+                              f"position telemetry fell to {rate:.1f} Hz: asking again")
+        if st.confirmed:
+            return
+        backoff = min(STREAM_RETRY_S * (1.5**st.tries), STREAM_RETRY_MAX_S)
+        if now - st.requested_s < backoff:
+            return
+        self.links.request_streams(tr.system_id, want)
+        st.requested_s, st.tries = now, st.tries + 1
+        if st.tries == STREAM_WARN_TRIES:
+            self.control.note(now, tr.system_id, "streams",
+                              f"asked {st.tries} times for {want:g} Hz; position arrives at "
+                              f"{rate:.1f} Hz")  # fmt: skip
 
     def _commandable(self, sid: int) -> bool:
         return self.config.vehicle is None or self.config.vehicle == sid
@@ -525,6 +600,11 @@ class GuidanceService:
             if want:
                 self._lambda2 = (g.lambda2, now, act.size)
             c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
+            member_ids = [ids[k] for k in act]
+            sp = self._altitude_targets(member_ids, sp, sub.R[:, 2], now)
+            for s in list(self._alt_target):  # a target lives while the vehicle is ours
+                if self.control.of(s).state not in (Control.COMMANDED, Control.TAKING):
+                    del self._alt_target[s]
             a[act], r[act], q[act] = c.a, c.r, c.q
             ta[act], tr_[act], tq[act] = c.terms_a, c.terms_r, c.terms_q
             deg[act] = c.degree
@@ -549,27 +629,48 @@ class GuidanceService:
             control=[vc.state.value for vc in vcs], why=[vc.reason for vc in vcs],
             member=member, obstacle=obstacle, heard=heard,
             input_hz=np.array([t.input_rate_hz(now) if t is not None else 0.0 for t in tracks]),
+            streams_confirmed=np.array([self._streams.get(s, StreamState()).confirmed
+                                        for s in ids]),
             run_s=now - self.started_s,
         )  # fmt: skip
         self.last_record = rec
         return rec
 
     def _advance_waypoint(self, sub: SwarmState, informed: NDArray[np.bool_], now: float) -> None:
-        wps = self.config.waypoints_m
+        cfg = self.config
+        wps = cfg.waypoints_m
         pos_seq = sub.R.copy()
         if self.params.model == "2d":
             pos_seq[:, 2] = wps[self.waypoint, 2]
-        new_wp = advance_waypoint(self.waypoint, pos_seq, informed, wps,
-                                  self.config.switch_radius_m)  # fmt: skip
+        if self._leg_start is None and informed.any():
+            self._leg_start = pos_seq[informed].mean(axis=0)  # the first leg starts here
+        new_wp = advance_waypoint(self.waypoint, pos_seq, informed, wps, cfg.switch_radius_m,
+                                  rule=cfg.switch_rule, leg_start_m=self._leg_start)  # fmt: skip
         if new_wp != self.waypoint:
             self.waypoint_times[self.waypoint] = now
+            self._leg_start = wps[self.waypoint].copy()
             self.waypoint = new_wp
-        elif self.waypoint == wps.shape[0] - 1 and math.isnan(self.waypoint_times[-1]):
-            d = pos_seq[informed] - wps[-1]
-            if d.size and float(np.min(np.einsum("ij,ij->i", d, d))) <= (
-                self.config.switch_radius_m**2
-            ):
-                self.waypoint_times[-1] = now
+        elif (
+            self.waypoint == wps.shape[0] - 1 and math.isnan(self.waypoint_times[-1])
+            and reached(self.waypoint, pos_seq, informed, wps, cfg.switch_radius_m,
+                        rule=cfg.switch_rule, leg_start_m=self._leg_start)
+        ):  # fmt: skip
+            self.waypoint_times[-1] = now
+
+    def _altitude_targets(self, ids: Sequence[int], sp: Setpoints, alt_now: Array,
+                          now: float) -> Setpoints:  # fmt: skip
+        """The commanded altitude is the law's own altitude trajectory, integrated from its
+        commanded climb (none in 2D), led by the lookahead, within floor and ceiling."""
+        lim = self.config.limits
+        prev = np.array([self._alt_target.get(s, (math.nan, now))[0] for s in ids])
+        dt = np.array([min(now - self._alt_target.get(s, (0.0, now))[1], 1.0) for s in ids])
+        climb = sp.climb_mps if self.params.model == "3d" else np.zeros(len(ids))
+        target = integrate_altitude(prev, alt_now, climb, dt, lim, self.config.altitude_leash_m)
+        for s, t in zip(ids, target, strict=True):
+            if math.isfinite(t):
+                self._alt_target[s] = (float(t), now)
+        lead = np.clip(target + climb * lim.lookahead_s, lim.min_altitude_m, lim.max_altitude_m)
+        return replace(sp, altitude_m=np.where(np.isfinite(lead), lead, sp.altitude_m))
 
     def _send_setpoints(
         self,

@@ -149,3 +149,25 @@ def compute_setpoints(
     Tc = T + Tdot * lim.lookahead_s
     course = np.mod(np.arctan2(Tc[:, 0], Tc[:, 1]), 2 * np.pi)  # clockwise from north
     return Setpoints(bank, pitch, load, airspeed, climb, alt, gamma_cmd, course, valid)
+
+
+def integrate_altitude(
+    target_m: Array,
+    altitude_now_m: Array,
+    climb_mps: Array,
+    dt_s: Array,
+    limits: VehicleLimits,
+    leash_m: float,
+) -> Array:
+    """The next altitude targets of the law's own altitude trajectory. (n,) each.
+
+    target_m: the previous targets (NaN: none yet, start at the aircraft's altitude);
+    climb_mps: the commanded climb; dt_s: time since the previous target. The target moves
+    only by the commanded climb, never to where the aircraft happens to be, except that it is
+    kept within ``leash_m`` of the aircraft (so a target the aircraft cannot follow does not
+    run away: anti-windup) and within the floor and ceiling.
+    """
+    alt = np.asarray(altitude_now_m, dtype=float)
+    t = np.where(np.isfinite(target_m), target_m, alt) + climb_mps * dt_s
+    t = np.clip(t, alt - leash_m, alt + leash_m)
+    return np.clip(t, limits.min_altitude_m, limits.max_altitude_m)

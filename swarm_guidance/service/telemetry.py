@@ -102,18 +102,19 @@ class VehicleTrack:
         self.fix = fix
         ft = self.fix_times_s
         ft.append(fix.received_s)
-        while ft and ft[0] < fix.received_s - RATE_WINDOW_S:
+        while ft and ft[0] <= fix.received_s - RATE_WINDOW_S:
             ft.popleft()
         return True
 
-    def input_rate_hz(self, now_s: float) -> float:
-        """Position fixes per second that arrived over the last RATE_WINDOW_S (0 if none)."""
+    def input_rate_hz(self, now_s: float, window_s: float = RATE_WINDOW_S) -> float:
+        """Position fixes per second that arrived in the last ``window_s`` (at most
+        RATE_WINDOW_S) before ``now_s``."""
         ft = self.fix_times_s
-        while ft and ft[0] < now_s - RATE_WINDOW_S:
+        while ft and ft[0] <= now_s - RATE_WINDOW_S:
             ft.popleft()
-        if len(ft) < 2 or ft[-1] <= ft[0]:
-            return 0.0
-        return (len(ft) - 1) / (ft[-1] - ft[0])
+        start = now_s - min(window_s, RATE_WINDOW_S)
+        n = sum(1 for t in ft if t > start)
+        return n / min(window_s, RATE_WINDOW_S)
 
     def update_airspeed(self, airspeed_mps: float, now_s: float) -> bool:
         if not (math.isfinite(airspeed_mps) and 0.0 <= airspeed_mps < MAX_SPEED_MPS):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import replace
 
 import pymap3d
 import pytest
@@ -31,7 +32,9 @@ def test_mission_uploaded_is_downloaded_identical_and_flown_in_auto() -> None:
         waypoint(250.0, 250.0, 110.0),
         waypoint(0.0, 250.0, 100.0),
     ]
-    with swarm(speedup=20.0) as runner:
+    # The transfer runs in real time: the vehicle's protocol timeouts run on simulated time,
+    # the ground's on the wall clock, and faster than real time they would race each other.
+    with swarm(speedup=1.0) as runner:
         thread = threading.Thread(target=runner.run, kwargs={"duration_s": 400.0}, daemon=True)
         thread.start()
         port = runner.endpoints[0].address[1]
@@ -43,6 +46,13 @@ def test_mission_uploaded_is_downloaded_identical_and_flown_in_auto() -> None:
             protocol.upload(conn, 1, items)
             back = protocol.download(conn, 1)
             assert back == [protocol.wire_item(it) for it in items]
+            runner.stop()
+            thread.join(10.0)
+            # then fly the mission 20 times faster than real time
+            runner.config = replace(runner.config, speedup=20.0)
+            thread = threading.Thread(target=runner.run, kwargs={"duration_s": 400.0},
+                                      daemon=True)  # fmt: skip
+            thread.start()
 
             conn.mav.command_long_send(
                 1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, 10, 0, 0, 0, 0, 0

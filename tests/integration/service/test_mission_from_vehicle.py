@@ -22,7 +22,9 @@ PLAN = ROOT / "scenarios" / "missions" / "thesis-3d-run1.plan"
 def test_waypoints_downloaded_from_a_vehicle_equal_the_plans():
     home = read_mission(PLAN).home
     sim = FlightSim(2, home=tuple(home))
-    runner = SwarmRunner(sim, RunnerConfig(base_port=29760, speedup=4.0))
+    # real time: the vehicle's protocol timeouts run on simulated time and the ground's on the
+    # wall clock; faster than real time they would race each other on a loaded machine
+    runner = SwarmRunner(sim, RunnerConfig(base_port=29760, speedup=1.0))
     runner.start_on_rings(ring_start(2, 11.0))
     th = threading.Thread(target=runner.run, kwargs={"duration_s": 120.0}, daemon=True)
     th.start()

@@ -181,3 +181,25 @@ def test_compiled_setpoints_equal_compute_setpoints(n, seed, spoil):
                 "altitude_m", "flight_path_rad", "course_rad"):  # fmt: skip
         np.testing.assert_allclose(getattr(got, key), getattr(want, key), rtol=1e-12,
                                    atol=1e-12, err_msg=key)  # fmt: skip
+
+
+def test_the_altitude_target_follows_the_commanded_climb_not_the_aircraft():
+    from swarm_guidance.service.setpoints import VehicleLimits, integrate_altitude
+
+    lim = VehicleLimits(min_altitude_m=30.0, max_altitude_m=400.0)
+    # a new target starts where the aircraft is; then it moves by the climb only
+    t = integrate_altitude(np.array([np.nan]), np.array([100.0]), np.array([2.0]),
+                           np.array([0.5]), lim, 40.0)  # fmt: skip
+    assert t[0] == pytest.approx(101.0)
+    # the aircraft sank 10 m below: the target holds (no re-basing on the aircraft)
+    t = integrate_altitude(np.array([120.0]), np.array([110.0]), np.array([0.0]),
+                           np.array([0.05]), lim, 40.0)  # fmt: skip
+    assert t[0] == pytest.approx(120.0)
+    # leash: a target 60 m away from an aircraft that cannot follow is kept 40 m away
+    t = integrate_altitude(np.array([170.0]), np.array([110.0]), np.array([0.0]),
+                           np.array([0.05]), lim, 40.0)  # fmt: skip
+    assert t[0] == pytest.approx(150.0)
+    # floor and ceiling
+    t = integrate_altitude(np.array([31.0, 399.0]), np.array([35.0, 395.0]),
+                           np.array([-4.0, 4.0]), np.array([1.0, 1.0]), lim, 40.0)  # fmt: skip
+    assert t.tolist() == [30.0, 400.0]
