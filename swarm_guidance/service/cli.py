@@ -208,6 +208,23 @@ def run_summary(service: Any, recorder: Any, links: Any) -> list[str]:
     return out
 
 
+def _uplink(args: argparse.Namespace) -> float | None:
+    """The uplink budget, bytes/s: ``--uplink-share`` of a radio of ``--link-baud`` (8N1: 10
+    bits a byte), or of the baud rate of a serial connection string DEVICE,BAUD; None (no
+    limit) for network links."""
+    baud = args.link_baud
+    if baud is None:
+        for c in args.connect:
+            head, _, tail = c.rpartition(",")
+            if head and tail.isdigit() and not c.startswith(("udp", "tcp")):
+                baud = float(tail)
+    if baud is None:
+        return None
+    if not (baud > 0 and 0 < args.uplink_share <= 1):
+        raise ScenarioError("--link-baud must be > 0 and --uplink-share in (0, 1]")
+    return baud / 10.0 * args.uplink_share
+
+
 def _switch_radius(args: argparse.Namespace, params: Any, limits: Any) -> float:
     """--switch-radius, or the larger of 20 m and the turn radius V^2 / (g tan(bank_max)) at
     the cruise speed (no smaller than the airspeed floor): a radius an aircraft can meet."""
@@ -264,6 +281,7 @@ def _serve(args: argparse.Namespace) -> int:
             vehicles=tuple(_ids(args.vehicles, "vehicles")) if args.vehicles else None,
             vehicle=args.vehicle, switch_radius_m=_switch_radius(args, params, limits),
             switch_rule=args.switch_rule, limits=limits,
+            uplink_bytes_per_s=_uplink(args),
             rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
             lambda2_period_s=args.lambda2_period,
         )  # fmt: skip
@@ -447,6 +465,11 @@ def register(sub: Any) -> None:
                    help="read operator commands from standard input: 'take N', 'take all' "
                         "(ask again for vehicles lost to a mode change)")  # fmt: skip
     s.add_argument("--signing-key", help="file with a MAVLink 2 signing key or passphrase")
+    s.add_argument("--link-baud", type=float, default=None,
+                   help="baud rate of the radio that carries the swarm's uplink (default: the "
+                        "serial connection's, none for UDP): what is sent is fitted to it")
+    s.add_argument("--uplink-share", type=float, default=0.5,
+                   help="share of the radio's capacity for the uplink (default 0.5)")
     s.add_argument("--source-system", type=int, default=255, help="our system id")
     s.add_argument("--out", help="folder for service.tlog, trajectory.npz, criteria.json")
     s.add_argument("--duration", type=float, help="stop after this many seconds")

@@ -65,6 +65,8 @@ class FlyOptions:
     #: How the flown swarm counts a waypoint (mission.sequencing.SWITCH_RULES); the
     #: kinematic runs keep the thesis's sphere.
     switch_rule: str = "pass"
+    #: The uplink's capacity for the whole swarm, bytes/s (None: unlimited, as UDP).
+    uplink_bytes_per_s: float | None = None
 
 
 @dataclass
@@ -128,6 +130,7 @@ class ClosedLoop:
             params=sc.params, waypoints_m=waypoints, origin=opts.home,
             informed=frozenset(int(k) + 1 for k in np.flatnonzero(sc.informed)), vehicles=ids,
             switch_radius_m=sc.switch_radius_m, switch_rule=opts.switch_rule,
+            uplink_bytes_per_s=opts.uplink_bytes_per_s,
             limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
             stream_rate_hz=opts.stream_rate_hz, vehicle=opts.vehicle,

@@ -96,6 +96,7 @@ class LinkCounters:
     received: Counter[str] = field(default_factory=Counter)
     dropped: Counter[str] = field(default_factory=Counter)
     sent: Counter[str] = field(default_factory=Counter)
+    sent_bytes: int = 0
 
     @property
     def bad_total(self) -> int:
@@ -173,6 +174,7 @@ class MavLinks:
         self.counters = LinkCounters()
         self.tlog = tlog
         self.source_system = source_system
+        self.signed = signing_key is not None
         self.source_component = source_component
 
     def poll(self) -> list[Any]:
@@ -250,6 +252,7 @@ class MavLinks:
                 self.counters.dropped[f"send error: {e.errno}"] += 1
                 continue
             sent = True
+            self.counters.sent_bytes += len(msg.get_msgbuf())
             if self.tlog is not None:  # only what was sent goes into the log
                 self.tlog.write(bytes(msg.get_msgbuf()))
         if sent:

@@ -88,6 +88,9 @@ class ServiceConfig:
     switch_rule: str = "pass"
     #: The altitude target (the law's own trajectory) stays within this of the aircraft, m.
     altitude_leash_m: float = 40.0
+    #: What the uplink carries to all vehicles together, bytes/s (a telemetry radio's share);
+    #: None: unlimited (UDP). Within it, commands go first, then attitude, then altitude.
+    uplink_bytes_per_s: float | None = None
     limits: VehicleLimits = field(default_factory=VehicleLimits)
     rate_hz: float = 20.0
     link_timeout_s: float = 1.0
@@ -116,6 +119,8 @@ class ServiceConfig:
             raise ValueError(f"lambda2_period_s must be >= 0, got {self.lambda2_period_s}")
         if self.switch_rule not in SWITCH_RULES:
             raise ValueError(f"switch_rule must be one of {SWITCH_RULES}, got {self.switch_rule!r}")
+        if self.uplink_bytes_per_s is not None and not self.uplink_bytes_per_s > 0:
+            raise ValueError("uplink_bytes_per_s must be > 0")
         if not self.altitude_leash_m > 0:
             raise ValueError("altitude_leash_m must be > 0")
         if self.engine == "kernel" and self.params.extensions.active:
@@ -275,6 +280,61 @@ class StreamState:
     confirmed_s: float = -math.inf
 
 
+#: Upper bounds of a MAVLink 2 frame: header 10, checksum 2, signature 13 bytes.
+FRAME_OVERHEAD, SIGNATURE_BYTES = 12, 13
+#: Message kinds by priority when the uplink is short: commands first, the altitude last.
+_PRIORITY = {"COMMAND_LONG": 0, "COMMAND_INT": 0, "SET_ATTITUDE_TARGET": 1,
+             "SET_POSITION_TARGET_GLOBAL_INT": 2}  # fmt: skip
+#: Below this attitude rate ArduPlane's 3 s expiry and PX4's 2 Hz offboard rule are at risk.
+MIN_ATTITUDE_HZ = 2.0
+
+
+def frame_bytes(msg: Any, signed: bool) -> int:
+    """Bytes on the wire of one MAVLink 2 frame at most (its full payload)."""
+    return FRAME_OVERHEAD + type(msg).unpacker.size + (SIGNATURE_BYTES if signed else 0)
+
+
+class UplinkBudget:
+    """A share of the uplink per vehicle, as a token bucket: each tick a vehicle's messages go
+    out in priority order while its bucket holds their bytes; what does not fit this tick is
+    dropped (the adapters repeat what matters). Tells the operator once when even attitude at
+    MIN_ATTITUDE_HZ does not fit."""
+
+    def __init__(self, bytes_per_s: float, signed: bool, note: Callable[..., None],
+                 reserve_bytes_per_s: float = 0.0):  # fmt: skip
+        self.bytes_per_s = bytes_per_s
+        # the service's own heartbeat (and the like) comes out of the same uplink
+        self.for_setpoints = max(bytes_per_s - reserve_bytes_per_s, 0.1 * bytes_per_s)
+        self.signed = signed
+        self.note = note
+        self.tokens: dict[int, tuple[float, float]] = {}
+        self.dropped = 0
+        self._warned_for = -1
+
+    def admit(self, sid: int, msgs: list[Any], now: float, n_vehicles: int) -> list[Any]:
+        share = self.for_setpoints / max(n_vehicles, 1)
+        tokens, last = self.tokens.get(sid, (share * 0.1, now))
+        tokens = min(tokens + share * max(now - last, 0.0), share)  # at most 1 s banked
+        out = []
+        for m in sorted(msgs, key=lambda m: _PRIORITY.get(m.get_type(), 1)):
+            cost = frame_bytes(m, self.signed)
+            if cost <= tokens or _PRIORITY.get(m.get_type(), 1) == 0:
+                tokens -= cost
+                out.append(m)
+            else:
+                self.dropped += 1
+        self.tokens[sid] = (tokens, now)
+        att = [m for m in msgs if m.get_type() == "SET_ATTITUDE_TARGET"]
+        if att and n_vehicles != self._warned_for:
+            need = MIN_ATTITUDE_HZ * frame_bytes(att[0], self.signed)
+            if need > share:
+                self._warned_for = n_vehicles
+                self.note(now, sid, "uplink", f"the uplink ({self.bytes_per_s:.0f} B/s for "
+                          f"{n_vehicles} vehicles) cannot carry attitude at {MIN_ATTITUDE_HZ:g} Hz:"
+                          " fewer vehicles per link, or a faster link")  # fmt: skip
+        return out
+
+
 @dataclass(frozen=True)
 class ReleaseReport:
     """What :meth:`GuidanceService.release` did: ids confirmed released, ids whose release was
@@ -340,6 +400,10 @@ class GuidanceService:
         )  # fmt: skip
         self.acks = AckLog()
         self._leg_start: Array | None = None  # where the current leg began (switch rule)
+        heartbeat = FRAME_OVERHEAD + 9 + (SIGNATURE_BYTES if links.signed else 0)
+        self._budget = UplinkBudget(config.uplink_bytes_per_s or math.inf, signed=links.signed,
+                                    note=self.control.note,
+                                    reserve_bytes_per_s=1.5 * heartbeat * len(links.conns))
         #: each vehicle's altitude target (the law's own trajectory) and when it was set
         self._alt_target: dict[int, tuple[float, float]] = {}
         self.status_texts: list[tuple[float, int, int, str]] = []
@@ -698,7 +762,10 @@ class GuidanceService:
             if not vs.finite():
                 self.counters.rejected_setpoints += 1
                 continue
-            for m in self.adapter.setpoint_messages(tr.system_id, vs, now):
+            msgs = self.adapter.setpoint_messages(tr.system_id, vs, now)
+            if self.config.uplink_bytes_per_s is not None:
+                msgs = self._budget.admit(tr.system_id, msgs, now, len(tracks))
+            for m in msgs:
                 self.links.send(m, tr.system_id)
             sent[j] = self.control.commanded(tr.system_id)
         return sent

@@ -64,6 +64,11 @@ class ArduPlaneAdapter:
     #: The last speed each vehicle refused (DENIED: outside AIRSPEED_MIN..MAX): not sent
     #: again until the wanted speed moves away from it.
     refused_speed: dict[int, float] = field(default_factory=dict, repr=False)
+    #: The altitude target goes out when it moved this much, or as a refresh (ArduPlane keeps
+    #: it until the mode changes, so every tick would only spend the uplink), m and s.
+    altitude_step_m: float = 0.5
+    altitude_refresh_s: float = 1.0
+    _last_alt: dict[int, tuple[float, float]] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.strategy not in ("attitude", "tecs"):
@@ -93,10 +98,15 @@ class ArduPlaneAdapter:
                 )
             )  # fmt: skip
             self._last_speed[target_system] = (now_s, sp.airspeed_mps)
-        out.append(mav.MAVLink_set_position_target_global_int_message(
-            t_ms, target_system, 1, mav.MAV_FRAME_GLOBAL_INT, MASK_ALTITUDE_ONLY, 0, 0,
-            float(sp.origin_alt_m + sp.altitude_m), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0,
-            0.0))  # fmt: skip
+        alt = float(sp.origin_alt_m + sp.altitude_m)
+        last = self._last_alt.get(target_system)
+        if last is None or abs(alt - last[1]) >= self.altitude_step_m or (
+            now_s - last[0] >= self.altitude_refresh_s
+        ):  # fmt: skip
+            out.append(mav.MAVLink_set_position_target_global_int_message(
+                t_ms, target_system, 1, mav.MAV_FRAME_GLOBAL_INT, MASK_ALTITUDE_ONLY, 0, 0,
+                alt, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))  # fmt: skip
+            self._last_alt[target_system] = (now_s, alt)
         return out
 
     def _speed_due(self, target_system: int, airspeed: float, now_s: float) -> bool:
@@ -115,8 +125,9 @@ class ArduPlaneAdapter:
         return (elapsed >= self.speed_period_s and changed) or elapsed >= 4 * self.speed_period_s
 
     def mode_messages(self, target_system: int, custom_mode: int) -> list[Any]:
-        # GUIDED_CHANGE_SPEED lasts only until the mode changes: send it anew afterwards
+        # GUIDED_CHANGE_SPEED and the altitude last only until the mode changes: send anew
         self._last_speed.pop(target_system, None)
+        self._last_alt.pop(target_system, None)
         return [_set_mode(target_system, custom_mode)]
 
     def take_control_messages(self, target_system: int) -> list[Any]:

@@ -95,7 +95,8 @@ def test_a_ground_station_mode_change_ends_control_for_good_and_the_rest_are_rel
         assert (after[:, 2] == RTL).all()  # never put back into GUIDED, not even once
         assert (after[:, [0, 1, 3, 4, 5]] == GUIDED).all()  # the others fly on
         vc = loop.service.control.vehicles[3]
-        assert vc.state is Control.LOST and "RTL" in vc.reason
+        assert vc.state is Control.LOST
+        assert "RTL" in vc.reason
         assert any(e.kind == "lost" and e.system_id == 3 for e in loop.service.control.events)
         # from the first HEARTBEAT showing RTL, vehicle 3 is neither commanded nor a neighbour
         late = [r for r in records if r.t > loop.sim.time_s - 12.0]
@@ -111,7 +112,8 @@ def test_a_ground_station_mode_change_ends_control_for_good_and_the_rest_are_rel
         assert rep is not None
         assert rep.released == [1, 2, 4, 5, 6]  # confirmed by ACK and HEARTBEAT
         assert rep.unconfirmed == []
-        assert 3 in rep.left and "lost" in rep.left[3]
+        assert 3 in rep.left
+        assert "lost" in rep.left[3]
         final = [ap.mode for ap in loop.runner.autopilots]
         assert final == [LOITER, LOITER, RTL, LOITER, LOITER, LOITER]
     finally:
@@ -145,8 +147,11 @@ def test_a_vehicle_not_fit_to_take_is_left_alone_said_why_and_kept_clear_of():
         _fly(loop, 6.0, lambda r: recs.append(r))
         rec = loop.service.last_record
         assert loop.runner.autopilots[1].mode == MANUAL  # never taken
-        assert rec.control[1] == "candidate" and rec.why[1] == "in MANUAL: not a mode to take from"
-        assert rec.obstacle[1] and not rec.member[1] and not rec.commanded[1]
+        assert rec.control[1] == "candidate"
+        assert rec.why[1] == "in MANUAL: not a mode to take from"
+        assert rec.obstacle[1]
+        assert not rec.member[1]
+        assert not rec.commanded[1]
         others = [0, 2, 3, 4, 5]
         assert (rec.degree[others] == 4).all()  # vehicle 2 is nobody's neighbour
         assert rec.commanded[others].all()

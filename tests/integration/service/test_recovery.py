@@ -39,7 +39,7 @@ def _rig(vehicles: tuple[int, ...]):
 
 
 def test_a_listed_vehicle_never_heard_is_reported_and_does_not_stop_the_others():
-    sc, tr, service, links, clock = _rig((1, 2, 3, 4, 5, 9))  # 9 is never heard
+    _sc, tr, service, links, clock = _rig((1, 2, 3, 4, 5, 9))  # 9 is never heard
     replay = TelemetryReplay([1, 2, 3, 4, 5], ORIGIN)
     try:
         recs = []
@@ -52,7 +52,8 @@ def test_a_listed_vehicle_never_heard_is_reported_and_does_not_stop_the_others()
         assert all(r is not None for r in recs)  # ticking from the first round
         assert rec.ids == (1, 2, 3, 4, 5, 9)
         assert rec.commanded.tolist() == [True] * 5 + [False]
-        assert rec.why[5] == "never heard" and not rec.heard[5]
+        assert rec.why[5] == "never heard"
+        assert not rec.heard[5]
         assert (rec.degree[:5] == 4).all()
         assert np.abs(rec.a[:5]).max() > 0  # the law is applied to the five
     finally:
@@ -60,7 +61,7 @@ def test_a_listed_vehicle_never_heard_is_reported_and_does_not_stop_the_others()
 
 
 def test_a_rebooted_autopilot_rejoins_within_the_link_timeout_and_is_not_retaken():
-    sc, tr, service, links, clock = _rig((1, 2, 3, 4, 5))
+    _sc, tr, service, links, clock = _rig((1, 2, 3, 4, 5))
     replay = TelemetryReplay([1, 2, 3, 4, 5], ORIGIN)
     # vehicle 4 reboots at t = 2 s: its clock restarts at zero and it comes back in LOITER
     rebooted = TelemetryReplay([4], ORIGIN, custom_mode=12)
@@ -82,7 +83,8 @@ def test_a_rebooted_autopilot_rejoins_within_the_link_timeout_and_is_not_retaken
         assert service.tracks[4].counters.reboots == 1
         assert service.counters.reboots == 1
         after = [r for t, r in seen if t >= 2.3 + service.config.link_timeout_s]
-        assert after and all(r.active[3] for r in after)  # back in the swarm's picture
+        assert after
+        assert all(r.active[3] for r in after)
         assert all(not r.commanded[3] and r.obstacle[3] for r in after)  # an obstacle now
         assert service.control.vehicles[4].state is Control.LOST
         assert service.tracks[4].counters.out_of_order == 0  # not mistaken for late data

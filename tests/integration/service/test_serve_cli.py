@@ -87,7 +87,8 @@ def test_serve_takes_control_flies_and_hands_back_on_ctrl_c(tmp_path):
         assert z["t"][-1] > 2.0
         assert (out / "service.tlog").stat().st_size > 10_000
         kinds = [json.loads(x)["kind"] for x in (out / "events.jsonl").read_text().splitlines()]
-        assert kinds.count("taken") == 3 and kinds.count("released") == 3
+        assert kinds.count("taken") == 3
+        assert kinds.count("released") == 3
     finally:
         for p in (serve, sim):
             if p is not None and p.poll() is None:

@@ -56,5 +56,6 @@ def test_each_rule_counts_whatever_the_stricter_one_counts(x, y, radius):
     s = reached(0, p, INF, WPS, radius, rule="sphere")
     h = reached(0, p, INF, WPS, radius, rule="horizontal")
     q = reached(0, p, INF, WPS, radius, rule="pass", leg_start_m=start)
-    assert (not s or h) and (not h or q)
+    assert (not s or h)
+    assert (not h or q)
     assert q == (h or p[0, 0] > 400.0)

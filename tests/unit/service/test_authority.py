@@ -54,8 +54,10 @@ def test_a_fit_vehicle_is_taken_once_and_a_pilot_mode_change_ends_it_for_good():
     assert led.vehicles[1].taken_by_us
     led.heartbeat(1, RTL, 2.0)  # the ground station switched it to RTL
     vc = led.vehicles[1]
-    assert vc.state is Control.LOST and "RTL" in vc.reason
-    assert not led.commanded(1) and not led.streams_setpoints(1)
+    assert vc.state is Control.LOST
+    assert "RTL" in vc.reason
+    assert not led.commanded(1)
+    assert not led.streams_setpoints(1)
     led.heartbeat(1, GUIDED, 3.0)  # even back in GUIDED (by the pilot) it stays lost
     for k in range(100):
         assert led.step(4.0 + k, {1: fit(GUIDED)}) == []
@@ -177,7 +179,8 @@ def test_a_failsafe_text_ends_control_and_its_end_does_not():
     led.status_text(1, 4, "Failsafe. Short event off: reason=3", 3.0)
     assert led.commanded(1)
     led.status_text(1, 2, "Failsafe. Long event on: type=2/reason=3", 4.0)
-    assert led.vehicles[1].state is Control.LOST and "failsafe" in led.vehicles[1].reason
+    assert led.vehicles[1].state is Control.LOST
+    assert "failsafe" in led.vehicles[1].reason
 
 
 def test_after_a_stall_nothing_is_commanded_until_a_newer_heartbeat():
@@ -210,7 +213,8 @@ def test_the_user_can_ask_for_a_lost_vehicle_again():
 def test_px4_setpoints_stream_before_the_mode_request():
     led = ledger(prestream_s=1.0)
     assert led.step(0.0, {1: fit()}) == []
-    assert led.streams_setpoints(1) and not led.commanded(1)
+    assert led.streams_setpoints(1)
+    assert not led.commanded(1)
     assert led.step(0.5, {1: fit()}) == []
     assert led.step(1.0, {1: fit()}) == [(1, GUIDED)]
 

@@ -87,7 +87,8 @@ def test_a_clock_that_restarts_is_a_reboot_and_the_track_starts_afresh():
         assert tr.update_position(PositionFix(np.array([k, 0.0, 100.0]), v, 100.0 + k, k))
     # a datagram one second late: rejected as out of order
     assert not tr.update_position(PositionFix(np.array([0.0, 0, 100]), v, 103.0, 5.0))
-    assert tr.counters.out_of_order == 1 and tr.counters.reboots == 0
+    assert tr.counters.out_of_order == 1
+    assert tr.counters.reboots == 0
     # the clock restarted: a reboot, taken, and later fixes are taken too
     assert tr.update_position(PositionFix(np.array([9.0, 0, 100]), v, 0.5, 6.0))
     assert tr.counters.reboots == 1
