@@ -65,6 +65,9 @@ class FlyOptions:
     #: How the flown swarm counts a waypoint (mission.sequencing.SWITCH_RULES); the
     #: kinematic runs keep the thesis's sphere.
     switch_rule: str = "pass"
+    #: The aircraft's default telemetry rate until the service asks (None: flight-sim's own
+    #: default, which imitates ArduPlane's).
+    sim_stream_rate_hz: float | None = None
     #: The uplink's capacity for the whole swarm, bytes/s (None: unlimited, as UDP).
     uplink_bytes_per_s: float | None = None
 
@@ -118,7 +121,9 @@ class ClosedLoop:
         # telemetry at flight-sim's default rate; the service asks for position faster
         self.runner = SwarmRunner(self.sim, RunnerConfig(
             base_port=opts.base_port, key=opts.signing_key, speedup=math.inf,
-            gcs_base_port=opts.gcs_base_port))  # fmt: skip
+            gcs_base_port=opts.gcs_base_port,
+            **({} if opts.sim_stream_rate_hz is None else
+               {"stream_rate_hz": opts.sim_stream_rate_hz})))  # fmt: skip
         pos = sc.initial.R + np.array([0.0, 0.0, opts.altitude_offset_m])
         self.runner.start_on_rings(circling_start(pos, sc.initial.T, sc.initial.u))
         waypoints = sc.waypoints_m + np.array([0.0, 0.0, opts.altitude_offset_m])
