@@ -7,6 +7,7 @@ import json
 import math
 import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 from types import FrameType
 from typing import Any
@@ -287,7 +288,18 @@ def _serve(args: argparse.Namespace) -> int:
         )  # fmt: skip
         print(f"compiling the control law before any vehicle is taken ... "
               f"{warm_up(config):.1f} s", flush=True)  # fmt: skip
-        service = GuidanceService(config, links, adapter, clock=time.monotonic)
+        clock: Callable[[], float]
+        sleep: Callable[[float], None]
+        if args.clock == "vehicles":
+            from swarm_guidance.service.clock import FollowingClock
+
+            fclock = FollowingClock()
+            clock, sleep = fclock, fclock.sleep
+            service = GuidanceService(config, links, adapter, clock=fclock,
+                                      fix_observer=fclock.observe)  # fmt: skip
+        else:
+            clock, sleep = time.monotonic, time.sleep
+            service = GuidanceService(config, links, adapter, clock=time.monotonic)
         recorder = FlightRecorder(config.informed, waypoints)
         stop = [False]
 
@@ -302,8 +314,8 @@ def _serve(args: argparse.Namespace) -> int:
 
             threading.Thread(target=_operator_commands, args=(commands,), daemon=True).start()
         period = 1.0 / args.rate
-        t0 = time.monotonic()
-        next_tick, next_status = t0, t0
+        t0 = clock()
+        next_tick, next_status = t0, time.monotonic()
         what = ("takes each vehicle once when it is fit (armed, airborne, above the floor)"
                 if args.take_control else "commands only vehicles a pilot puts in GUIDED / "
                 "OFFBOARD")  # fmt: skip
@@ -321,7 +333,7 @@ def _serve(args: argparse.Namespace) -> int:
                                                "text": ev.text}) + "\n")  # fmt: skip
                     events_f.flush()
 
-        while not stop[0] and (args.duration is None or time.monotonic() - t0 < args.duration):
+        while not stop[0] and (args.duration is None or clock() - t0 < args.duration):
             while commands:
                 print(_apply_operator(service, commands.pop(0), service.clock()), flush=True)
             rec = service.tick()
@@ -331,15 +343,17 @@ def _serve(args: argparse.Namespace) -> int:
             now = time.monotonic()
             if now >= next_status and not args.quiet:
                 print(status_table(rec) if rec else "waiting for vehicles ...", flush=True)
+                if args.clock == "vehicles":
+                    print(f"(following the vehicles' time at {fclock.pace:.2f}x the wall clock)")
                 next_status = now + 1.0
             next_tick += period
-            late = time.monotonic() - next_tick
+            late = clock() - next_tick
             if late > period:  # behind schedule: drop the missed ticks, never replay them
                 skipped = int(late // period)
                 service.counters.late_ticks += skipped
                 next_tick += skipped * period
-            time.sleep(max(0.0, next_tick - time.monotonic()))
-        report = service.release(wait=time.sleep)
+            sleep(max(0.0, next_tick - clock()))
+        report = service.release(wait=sleep)
         report_events()
         for line in report.lines():
             print(line, flush=True)
@@ -465,6 +479,9 @@ def register(sub: Any) -> None:
                    help="read operator commands from standard input: 'take N', 'take all' "
                         "(ask again for vehicles lost to a mode change)")  # fmt: skip
     s.add_argument("--signing-key", help="file with a MAVLink 2 signing key or passphrase")
+    s.add_argument("--clock", choices=("wall", "vehicles"), default="wall",
+                   help="vehicles: run at the pace of the vehicles' own time (SITL with "
+                        "--speedup), estimated from their time_boot; default: the wall clock")
     s.add_argument("--link-baud", type=float, default=None,
                    help="baud rate of the radio that carries the swarm's uplink (default: the "
                         "serial connection's, none for UDP): what is sent is fitted to it")

@@ -119,11 +119,11 @@ class ClosedLoop:
         sc = flyable(sc, opts.limits, self.sim.gains.cruise_mps)
         self.sc, self.opts = sc, opts
         # telemetry at flight-sim's default rate; the service asks for position faster
-        self.runner = SwarmRunner(self.sim, RunnerConfig(
-            base_port=opts.base_port, key=opts.signing_key, speedup=math.inf,
-            gcs_base_port=opts.gcs_base_port,
-            **({} if opts.sim_stream_rate_hz is None else
-               {"stream_rate_hz": opts.sim_stream_rate_hz})))  # fmt: skip
+        rc = RunnerConfig(base_port=opts.base_port, key=opts.signing_key, speedup=math.inf,
+                          gcs_base_port=opts.gcs_base_port)
+        if opts.sim_stream_rate_hz is not None:
+            rc = replace(rc, stream_rate_hz=opts.sim_stream_rate_hz)
+        self.runner = SwarmRunner(self.sim, rc)
         pos = sc.initial.R + np.array([0.0, 0.0, opts.altitude_offset_m])
         self.runner.start_on_rings(circling_start(pos, sc.initial.T, sc.initial.u))
         waypoints = sc.waypoints_m + np.array([0.0, 0.0, opts.altitude_offset_m])

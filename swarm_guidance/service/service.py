@@ -356,7 +356,8 @@ class ReleaseReport:
 class GuidanceService:
     """The swarm controller flying vehicles over MAVLink.
 
-    ``clock()`` returns the service time in seconds (wall or simulated); ``links`` is a
+    ``clock()`` returns the service time in seconds (wall, simulated, or the vehicles' own:
+    :class:`~.clock.FollowingClock`, fed by ``fix_observer``); ``links`` is a
     :class:`~swarm_guidance.service.link.MavLinks`; ``adapter`` an autopilot adapter. Who
     commands each vehicle is :attr:`control` (:class:`~.authority.ControlLedger`).
     """
@@ -369,8 +370,10 @@ class GuidanceService:
         clock: Callable[[], float],
         *,
         law: Callable[..., Controls] | None = None,
+        fix_observer: Callable[[int, float], None] | None = None,
     ):
         self.config = config
+        self._fix_observer = fix_observer  # e.g. clock.FollowingClock.observe
         self.params = config.controller_params()
         compiled = config.engine != "reference" and not self.params.extensions.active
         self._fns = compiled_tick_functions() if compiled else NUMPY_TICK
@@ -475,8 +478,10 @@ class GuidanceService:
             e, n, u = pymap3d.geodetic2enu(lat, lon, alt, *self._ref)
             vel = np.array([msg.vy, msg.vx, -msg.vz], dtype=float) * 0.01
             reboots = tr.counters.reboots
-            tr.update_position(PositionFix(np.array([e, n, u], dtype=float), vel,
-                                           msg.time_boot_ms * 1e-3, now))  # fmt: skip
+            taken = tr.update_position(PositionFix(np.array([e, n, u], dtype=float), vel,
+                                                   msg.time_boot_ms * 1e-3, now))  # fmt: skip
+            if taken and self._fix_observer is not None:
+                self._fix_observer(sysid, msg.time_boot_ms * 1e-3)
             if tr.counters.reboots != reboots:
                 self.counters.reboots += 1
                 self.control.reboot(sysid, now)
@@ -815,7 +820,7 @@ def status_table(rec: TickRecord) -> str:
     n_cmd = int(rec.commanded.sum())
     head = (f"t={rec.run_s:8.2f}s  waypoint {rec.waypoint_index + 1}  λ2={rec.lambda2:5.2f}  "
             f"fresh {int(rec.active.sum())}/{len(rec.ids)}  commanded {n_cmd}")  # fmt: skip
-    rows = [head, " sys  link age   in Hz  mode       nbrs      a      r      q   bank  V_cmd"
+    rows = [head, " sys  link age   in Hz  mode         nbrs      a      r      q   bank  V_cmd"
                   "  control"]  # fmt: skip
     for k, sid in enumerate(rec.ids):
         age = rec.link_age_s[k]
@@ -829,7 +834,7 @@ def status_table(rec: TickRecord) -> str:
             if rec.obstacle is not None and rec.obstacle[k]:
                 ctl += " [obstacle]"
         rows.append(
-            f"{sid:4d}  {age:7.2f}s  {hz:6.1f}  {rec.modes[k]:<9} {int(rec.degree[k]):4d} "
+            f"{sid:4d}  {age:7.2f}s  {hz:6.1f}  {rec.modes[k]:<11} {int(rec.degree[k]):4d} "
             f"{rec.a[k]:6.2f} {rec.r[k]:6.3f} {rec.q[k]:6.3f} "
             f"{math.degrees(rec.bank_rad[k]):6.1f} "
             f"{rec.airspeed_cmd_mps[k]:6.1f}  {ctl}"

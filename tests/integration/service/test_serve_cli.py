@@ -106,3 +106,45 @@ def test_a_bad_mission_file_exits_1_naming_the_file(tmp_path):
     )  # fmt: skip
     assert done.returncode == 1, done.stderr
     assert "bad.plan" in done.stderr
+
+
+def test_serve_follows_the_vehicles_time_when_they_run_four_times_faster(tmp_path):
+    base = 27760
+    sim = subprocess.Popen(
+        [str(BIN / "flight-sim"), "--count", "2", "--base-port", str(base), "--speedup", "4",
+         "--ring-counts", "2", "--ring-radii", "60", "--ring-altitudes", "100",
+         "--home=-35.363261,149.165230,584", "--status-interval", "2", "--duration", "400"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )  # fmt: skip
+    sim_lines: list = []
+    threading.Thread(target=_reader, args=(sim, sim_lines), daemon=True).start()
+    out = tmp_path / "serve"
+    connects = [a for i in range(2) for a in ("--connect", f"udpout:127.0.0.1:{base + 10 * i}")]
+    serve = None
+    try:
+        _wait_for(lambda: any("LOITER" in line for _, line in sim_lines), 30, "flight-sim",
+                  sim_lines)  # fmt: skip
+        serve = subprocess.Popen(
+            [str(BIN / "swarm-guidance"), "serve", "--mission",
+             "scenarios/missions/thesis-2d.plan", "--scenario", "scenarios/thesis/2d-run1.toml",
+             "--informed", "1", "--vehicles", "1-2", "--take-control", "--clock", "vehicles",
+             "--duration", "40", "--out", str(out), *connects],
+            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        )  # fmt: skip
+        serve_lines: list = []
+        threading.Thread(target=_reader, args=(serve, serve_lines), daemon=True).start()
+        assert serve.wait(timeout=120) == 0
+        text = "".join(line for _, line in serve_lines)
+        assert "following the vehicles' time at 4.0" in text, text[-1500:]
+        z = np.load(out / "flown.npz")
+        hz = z["input_hz"][len(z["input_hz"]) // 2 :]
+        # 25 Hz asked, in the vehicles' seconds (on the wall clock it would read 100 Hz)
+        assert 15.0 < float(np.median(hz)) < 35.0, np.median(hz)
+        assert z["commanded"][-20:].all()
+        st = z["service_time_s"]
+        assert st[-1] - st[0] > 30.0  # 40 s of the vehicles' time, about 10 s of wall time
+    finally:
+        for p in (serve, sim):
+            if p is not None and p.poll() is None:
+                p.kill()
+                p.wait(timeout=10)
