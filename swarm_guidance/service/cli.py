@@ -109,6 +109,7 @@ def _fly(args: argparse.Namespace) -> int:
         altitude_offset_m=args.altitude, autopilot="ardupilot", strategy=args.strategy,
         rate_hz=args.rate, base_port=args.base_port, duration_s=args.duration, limits=limits,
         signing_key=read_signing_key(args.signing_key) if args.signing_key else None,
+        rejoin=_rejoin(args), command_lead_s=args.command_lead,
     )  # fmt: skip
     out = Path(args.out)
     flown_dir = out / "flown" if args.compare else out
@@ -209,6 +210,24 @@ def run_summary(service: Any, recorder: Any, links: Any) -> list[str]:
     return out
 
 
+def _rejoin(args: argparse.Namespace) -> Any:
+    from swarm_guidance.service.rejoin import RejoinConfig
+
+    return RejoinConfig(enabled=not args.no_rejoin, after_s=args.rejoin_after)
+
+
+def _flight_options(p: argparse.ArgumentParser) -> None:
+    """Flight remedies shared by serve and fly."""
+    p.add_argument("--no-rejoin", action="store_true",
+                   help="a follower that lost every neighbour flies on (the thesis's law) "
+                        "instead of steering back to where its neighbours were")
+    p.add_argument("--rejoin-after", type=float, default=3.0, metavar="S",
+                   help="seconds without a neighbour before a follower steers back (default 3)")
+    p.add_argument("--command-lead", type=float, default=0.0, metavar="S",
+                   help="dead-reckon neighbours this far beyond the tick, to when the command "
+                        "acts (default 0)")  # fmt: skip
+
+
 def _uplink(args: argparse.Namespace) -> float | None:
     """The uplink budget, bytes/s: ``--uplink-share`` of a radio of ``--link-baud`` (8N1: 10
     bits a byte), or of the baud rate of a serial connection string DEVICE,BAUD; None (no
@@ -282,7 +301,8 @@ def _serve(args: argparse.Namespace) -> int:
             vehicles=tuple(_ids(args.vehicles, "vehicles")) if args.vehicles else None,
             vehicle=args.vehicle, switch_radius_m=_switch_radius(args, params, limits),
             switch_rule=args.switch_rule, limits=limits,
-            uplink_bytes_per_s=_uplink(args),
+            uplink_bytes_per_s=_uplink(args), rejoin=_rejoin(args),
+            command_lead_s=args.command_lead,
             rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
             lambda2_period_s=args.lambda2_period,
         )  # fmt: skip
@@ -492,6 +512,7 @@ def register(sub: Any) -> None:
     s.add_argument("--duration", type=float, help="stop after this many seconds")
     s.add_argument("--quiet", action="store_true")
     _limit_options(s)
+    _flight_options(s)
     s.set_defaults(func=_serve)
 
     f = sub.add_parser("fly", help="fly a scenario with JSBSim aircraft through the service")
@@ -511,6 +532,7 @@ def register(sub: Any) -> None:
     f.add_argument("--no-figures", action="store_true")
     f.add_argument("--quiet", action="store_true")
     _limit_options(f)
+    _flight_options(f)
     f.set_defaults(func=_fly)
 
     c = sub.add_parser("compare", help="side-by-side report of two runs")

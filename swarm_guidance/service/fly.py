@@ -22,6 +22,7 @@ from swarm_guidance.scenario import Scenario
 from swarm_guidance.service.adapters import make_adapter
 from swarm_guidance.service.link import MavLinks, TlogWriter
 from swarm_guidance.service.records import FlightRecorder
+from swarm_guidance.service.rejoin import RejoinConfig
 from swarm_guidance.service.service import (
     GuidanceService,
     ReleaseReport,
@@ -68,6 +69,9 @@ class FlyOptions:
     #: The aircraft's default telemetry rate until the service asks (None: flight-sim's own
     #: default, which imitates ArduPlane's).
     sim_stream_rate_hz: float | None = None
+    #: A follower alone for rejoin.after_s steers back to the swarm (a flight remedy).
+    rejoin: RejoinConfig = field(default_factory=RejoinConfig)
+    command_lead_s: float = 0.0  # see ServiceConfig.command_lead_s
     #: The uplink's capacity for the whole swarm, bytes/s (None: unlimited, as UDP).
     uplink_bytes_per_s: float | None = None
 
@@ -135,7 +139,8 @@ class ClosedLoop:
             params=sc.params, waypoints_m=waypoints, origin=opts.home,
             informed=frozenset(int(k) + 1 for k in np.flatnonzero(sc.informed)), vehicles=ids,
             switch_radius_m=sc.switch_radius_m, switch_rule=opts.switch_rule,
-            uplink_bytes_per_s=opts.uplink_bytes_per_s,
+            uplink_bytes_per_s=opts.uplink_bytes_per_s, rejoin=opts.rejoin,
+            command_lead_s=opts.command_lead_s,
             limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
             stream_rate_hz=opts.stream_rate_hz, vehicle=opts.vehicle,

@@ -47,6 +47,7 @@ from swarm_guidance.service.authority import (
 )
 from swarm_guidance.service.frames import dead_reckon, initial_frame
 from swarm_guidance.service.link import MavLinks
+from swarm_guidance.service.rejoin import RejoinConfig, RejoinMemory, rejoin_controls
 from swarm_guidance.service.setpoints import (
     Setpoints,
     VehicleLimits,
@@ -88,6 +89,11 @@ class ServiceConfig:
     switch_rule: str = "pass"
     #: The altitude target (the law's own trajectory) stays within this of the aircraft, m.
     altitude_leash_m: float = 40.0
+    #: A follower with no neighbour for rejoin.after_s steers back towards the swarm.
+    rejoin: RejoinConfig = field(default_factory=RejoinConfig)
+    #: Neighbours' telemetry is dead-reckoned this much beyond the tick, to the moment the
+    #: command acts on the aircraft (uplink, autopilot and airframe lag), s.
+    command_lead_s: float = 0.0
     #: What the uplink carries to all vehicles together, bytes/s (a telemetry radio's share);
     #: None: unlimited (UDP). Within it, commands go first, then attitude, then altitude.
     uplink_bytes_per_s: float | None = None
@@ -121,6 +127,8 @@ class ServiceConfig:
             raise ValueError(f"switch_rule must be one of {SWITCH_RULES}, got {self.switch_rule!r}")
         if self.uplink_bytes_per_s is not None and not self.uplink_bytes_per_s > 0:
             raise ValueError("uplink_bytes_per_s must be > 0")
+        if not self.command_lead_s >= 0:
+            raise ValueError("command_lead_s must be >= 0")
         if not self.altitude_leash_m > 0:
             raise ValueError("altitude_leash_m must be > 0")
         if self.engine == "kernel" and self.params.extensions.active:
@@ -169,6 +177,7 @@ class TickRecord:
     member: NDArray[np.bool_] | None = None  # (n,) flies the law: a neighbour in the graph
     obstacle: NDArray[np.bool_] | None = None  # (n,) fresh but not flying the law
     heard: NDArray[np.bool_] | None = None  # (n,) a position fix has arrived
+    rejoining: NDArray[np.bool_] | None = None  # (n,) steering back to the swarm (rejoin.py)
     input_hz: Array | None = None  # (n,) position fixes per second arriving
     streams_confirmed: NDArray[np.bool_] | None = None  # (n,) the asked rate arrives
     run_s: float = 0.0  # run time: service clock since the service started
@@ -403,6 +412,8 @@ class GuidanceService:
         )  # fmt: skip
         self.acks = AckLog()
         self._leg_start: Array | None = None  # where the current leg began (switch rule)
+        self.rejoin = RejoinMemory(config.rejoin)
+        self._rejoining: set[int] = set()
         heartbeat = FRAME_OVERHEAD + 9 + (SIGNATURE_BYTES if links.signed else 0)
         self._budget = UplinkBudget(config.uplink_bytes_per_s or math.inf, signed=links.signed,
                                     note=self.control.note,
@@ -614,7 +625,7 @@ class GuidanceService:
         V = np.array([t.fix.velocity_mps if t is not None and t.fix else nan3 for t in tracks])
         rec_s = np.array([t.fix.received_s if t is not None and t.fix else now for t in tracks])
         age = np.maximum(0.0, now - rec_s)
-        R = dead_reckon(R0, V, age)  # as VehicleTrack.predicted, for all at once
+        R = dead_reckon(R0, V, age + self.config.command_lead_s)  # as VehicleTrack.predicted
         is2d = self.params.model == "2d"
         if is2d:
             V[:, 2] = 0.0
@@ -650,6 +661,7 @@ class GuidanceService:
         bank = np.full(n, np.nan)
         vcmd = np.full(n, np.nan)
         send_start = math.nan
+        rejoining = np.zeros(n, dtype=bool)
         if act.size:
             sub = SwarmState(R[act], T[act], N[act], B[act], u[act])
             self._advance_waypoint(sub, informed[act], now)
@@ -670,6 +682,12 @@ class GuidanceService:
                 self._lambda2 = (g.lambda2, now, act.size)
             c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
             member_ids = [ids[k] for k in act]
+            rows, goals = self.rejoin.update(member_ids, sub.R, sub.T * sub.u[:, None],
+                                             c.pairs, informed[act], now)  # fmt: skip
+            if rows.size:
+                c, sp = self._rejoin(sub, rows, goals, c, sp, air)
+                rejoining[act[rows]] = True
+            self._note_rejoin({ids[k] for k in np.flatnonzero(rejoining)}, now)
             sp = self._altitude_targets(member_ids, sp, sub.R[:, 2], now)
             for s in list(self._alt_target):  # a target lives while the vehicle is ours
                 if self.control.of(s).state not in (Control.COMMANDED, Control.TAKING):
@@ -696,7 +714,7 @@ class GuidanceService:
             vehicle_time_s=np.array([t.fix.vehicle_time_s if t is not None and t.fix else np.nan
                                      for t in tracks]),
             control=[vc.state.value for vc in vcs], why=[vc.reason for vc in vcs],
-            member=member, obstacle=obstacle, heard=heard,
+            member=member, obstacle=obstacle, heard=heard, rejoining=rejoining,
             input_hz=np.array([t.input_rate_hz(now) if t is not None else 0.0 for t in tracks]),
             streams_confirmed=np.array([self._streams.get(s, StreamState()).confirmed
                                         for s in ids]),
@@ -704,6 +722,37 @@ class GuidanceService:
         )  # fmt: skip
         self.last_record = rec
         return rec
+
+    def _note_rejoin(self, now_rejoining: set[int], now: float) -> None:
+        for sid in sorted(now_rejoining - self._rejoining):
+            self.control.note(now, sid, "rejoin", "no neighbour for "
+                              f"{self.config.rejoin.after_s:g} s: steering back to the swarm")
+        for sid in sorted(self._rejoining - now_rejoining):
+            self.control.note(now, sid, "rejoin", "back among neighbours")
+        self._rejoining = now_rejoining
+
+    def _rejoin(
+        self, sub: SwarmState, rows: NDArray[np.intp], goals: Array, c: Controls,
+        sp: Setpoints, air: Array,
+    ) -> tuple[Controls, Setpoints]:  # fmt: skip
+        """Rows ``rows`` of the members steer towards ``goals`` instead of the law."""
+        planar = self.params.model == "2d"
+        ra, rr, rq = rejoin_controls(sub.R[rows], sub.T[rows], sub.N[rows], sub.B[rows],
+                                     sub.u[rows], goals, self.params.limits, planar)  # fmt: skip
+        a, r, q = c.a.copy(), c.r.copy(), c.q.copy()
+        a[rows], r[rows], q[rows] = ra, rr, rq
+        s2 = self._fns.setpoints(ra, rr, rq, sub.T[rows], sub.N[rows], sub.B[rows],
+                                 sub.u[rows], sub.R[rows], air[rows], self.config.limits)
+        fields = {}
+        for name in ("bank_rad", "pitch_rad", "load_factor", "airspeed_mps", "climb_mps",
+                     "altitude_m", "flight_path_rad", "course_rad", "valid"):  # fmt: skip
+            v = getattr(sp, name).copy()
+            v[rows] = getattr(s2, name)
+            fields[name] = v
+        if planar:
+            fields["pitch_rad"][rows] = 0.0
+            fields["climb_mps"][rows] = 0.0
+        return replace(c, a=a, r=r, q=q), replace(sp, **fields)
 
     def _advance_waypoint(self, sub: SwarmState, informed: NDArray[np.bool_], now: float) -> None:
         cfg = self.config

@@ -1,0 +1,110 @@
+"""Rejoin: a follower that has lost every neighbour steers back towards where the swarm is.
+
+The thesis's law gives an agent with no neighbour nothing to do but fly on at cruise speed (an
+uninformed agent has no target term): a flown follower that drifts out of the sensing radius
+is lost for good. In flight the service therefore remembers, for each vehicle, where its
+neighbours were when it last had any (their centroid and mean velocity), and a follower alone
+for longer than ``after_s`` steers towards that point propagated to now, within the law's
+limits, until it has neighbours again. What it remembers is what it sensed, as a decentralised
+agent would; at the service's first view of the swarm the memory is the whole swarm's.
+
+Kinematic reference runs keep the thesis's law; this is a flight remedy, on by default in
+``fly`` and ``serve`` (``--no-rejoin``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RejoinConfig:
+    """after_s: how long a follower must have had no neighbour before it steers back."""
+
+    enabled: bool = True
+    after_s: float = 3.0
+
+    def __post_init__(self) -> None:
+        if not self.after_s >= 0:
+            raise ValueError(f"rejoin after_s must be >= 0, got {self.after_s}")
+
+
+def rejoin_controls(
+    R: Array, T: Array, N: Array, B: Array, u: Array, goal: Array,
+    limits: tuple[float, float, float], planar: bool,
+) -> tuple[Array, Array, Array]:  # fmt: skip
+    """(a, r, q) steering each agent towards its goal, within the limits (Ua, Ur, Uq).
+
+    R, T, N, B, goal: (n, 3) ENU; u: (n,). Turn (and pitch) towards the goal, at the full
+    rate once it is abeam or behind; speed up while it is ahead, slow down while behind (a
+    tighter turn). planar: no pitch command.
+    """
+    Ua, Ur, Uq = limits
+    d = goal - R
+    dist = np.linalg.norm(d, axis=1, keepdims=True)
+    dh = np.where(dist > 1e-9, d / np.maximum(dist, 1e-300), T)
+    ahead = np.einsum("ij,ij->i", dh, T)
+    side = np.einsum("ij,ij->i", dh, N)
+    up = np.einsum("ij,ij->i", dh, B)
+    behind = ahead < 0.0
+    # behind: the full rate, towards the goal's side (left when exactly behind)
+    r = np.where(behind, Ur * np.where(side < 0.0, -1.0, 1.0), Ur * side)
+    q = np.zeros_like(r) if planar else np.where(behind, Uq * np.sign(up), Uq * up)
+    a = Ua * ahead
+    return np.clip(a, -Ua, Ua), np.clip(r, -Ur, Ur), np.clip(q, -Uq, Uq)
+
+
+class RejoinMemory:
+    """Where each vehicle's neighbours were when it last had any, and how long it has been
+    alone (service time, s)."""
+
+    def __init__(self, config: RejoinConfig):
+        self.config = config
+        self.seen: dict[int, tuple[Array, Array, float]] = {}  # centroid, mean velocity, when
+        self.alone_since: dict[int, float] = {}
+
+    def update(
+        self,
+        ids: list[int],
+        R: Array,
+        V: Array,
+        pairs: NDArray[np.intp],
+        informed: NDArray[np.bool_],
+        now: float,
+    ) -> tuple[NDArray[np.intp], Array]:
+        """Take this tick's graph of the n members (R, V (n, 3), pairs (k, 2)); returns the
+        rows of the followers that must rejoin and their goals (m, 3)."""
+        n = len(ids)
+        nbr_sum = np.zeros((n, 3))
+        vel_sum = np.zeros((n, 3))
+        deg = np.zeros(n)
+        if pairs.size:
+            i, j = pairs[:, 0], pairs[:, 1]
+            for a_, b_ in ((i, j), (j, i)):
+                np.add.at(nbr_sum, a_, R[b_])
+                np.add.at(vel_sum, a_, V[b_])
+                np.add.at(deg, a_, 1.0)
+        new = [s for s in ids if s not in self.seen]
+        if new:  # a vehicle's first view of the swarm: the whole of it
+            c, v = R.mean(axis=0), V.mean(axis=0)
+            for s in new:
+                self.seen[s] = (c.copy(), v.copy(), now)
+        rows, goals = [], []
+        for k, s in enumerate(ids):
+            if deg[k] > 0:
+                self.seen[s] = (nbr_sum[k] / deg[k], vel_sum[k] / deg[k], now)
+                self.alone_since.pop(s, None)
+                continue
+            since = self.alone_since.setdefault(s, now)
+            if not self.config.enabled or informed[k]:
+                continue
+            if now - since >= self.config.after_s:
+                c, v, t = self.seen[s]
+                rows.append(k)
+                goals.append(c + v * (now - t))
+        return np.array(rows, dtype=np.intp), np.array(goals).reshape(-1, 3)
