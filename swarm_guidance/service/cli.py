@@ -110,6 +110,7 @@ def _fly(args: argparse.Namespace) -> int:
         rate_hz=args.rate, base_port=args.base_port, duration_s=args.duration, limits=limits,
         signing_key=read_signing_key(args.signing_key) if args.signing_key else None,
         rejoin=_rejoin(args), command_lead_s=args.command_lead,
+        airframe_limits=args.airframe_limits,
     )  # fmt: skip
     out = Path(args.out)
     flown_dir = out / "flown" if args.compare else out
@@ -225,7 +226,10 @@ def _flight_options(p: argparse.ArgumentParser) -> None:
                    help="seconds without a neighbour before a follower steers back (default 3)")
     p.add_argument("--command-lead", type=float, default=0.0, metavar="S",
                    help="dead-reckon neighbours this far beyond the tick, to when the command "
-                        "acts (default 0)")  # fmt: skip
+                        "acts (default 0)")
+    p.add_argument("--airframe-limits", action="store_true",
+                   help="the law's Ua, Ur, Uq from the vehicle limits (climb, bank, load "
+                        "factor) and clipped after the sum, instead of the scenario's")  # fmt: skip
 
 
 def _uplink(args: argparse.Namespace) -> float | None:
@@ -302,7 +306,7 @@ def _serve(args: argparse.Namespace) -> int:
             vehicle=args.vehicle, switch_radius_m=_switch_radius(args, params, limits),
             switch_rule=args.switch_rule, limits=limits,
             uplink_bytes_per_s=_uplink(args), rejoin=_rejoin(args),
-            command_lead_s=args.command_lead,
+            command_lead_s=args.command_lead, airframe_limits=args.airframe_limits,
             rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
             lambda2_period_s=args.lambda2_period,
         )  # fmt: skip

@@ -72,6 +72,7 @@ class FlyOptions:
     #: A follower alone for rejoin.after_s steers back to the swarm (a flight remedy).
     rejoin: RejoinConfig = field(default_factory=RejoinConfig)
     command_lead_s: float = 0.0  # see ServiceConfig.command_lead_s
+    airframe_limits: bool = False  # see ServiceConfig.airframe_limits
     #: The uplink's capacity for the whole swarm, bytes/s (None: unlimited, as UDP).
     uplink_bytes_per_s: float | None = None
 
@@ -140,7 +141,7 @@ class ClosedLoop:
             informed=frozenset(int(k) + 1 for k in np.flatnonzero(sc.informed)), vehicles=ids,
             switch_radius_m=sc.switch_radius_m, switch_rule=opts.switch_rule,
             uplink_bytes_per_s=opts.uplink_bytes_per_s, rejoin=opts.rejoin,
-            command_lead_s=opts.command_lead_s,
+            command_lead_s=opts.command_lead_s, airframe_limits=opts.airframe_limits,
             limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
             stream_rate_hz=opts.stream_rate_hz, vehicle=opts.vehicle,

@@ -89,6 +89,8 @@ class ServiceConfig:
     switch_rule: str = "pass"
     #: The altitude target (the law's own trajectory) stays within this of the aircraft, m.
     altitude_leash_m: float = 40.0
+    #: The law's Ua, Ur, Uq from the airframe's limits (VehicleLimits.law_limits), clipped.
+    airframe_limits: bool = False
     #: A follower with no neighbour for rejoin.after_s steers back towards the swarm.
     rejoin: RejoinConfig = field(default_factory=RejoinConfig)
     #: Neighbours' telemetry is dead-reckoned this much beyond the tick, to the moment the
@@ -136,10 +138,21 @@ class ServiceConfig:
 
     def controller_params(self) -> ControllerParams:
         """The law's parameters with its yaw-rate limit tied to the bank limit (flight spec):
-        Ur = g tan(bank_max) / u_crs, if that is the tighter of the two."""
+        Ur = g tan(bank_max) / u_crs, if that is the tighter of the two. With
+        ``airframe_limits`` all of Ua, Ur, Uq come from the vehicle limits
+        (:meth:`VehicleLimits.law_limits`: one source of truth for the law and the setpoints),
+        and a law without saturation is clipped after the sum (``post``)."""
         ag = self.params.agent
-        ur = min(ag.max_yaw_rate, self.limits.yaw_rate_limit(ag.cruise_speed))
-        return replace(self.params, agent=replace(ag, max_yaw_rate=ur))
+        if not self.airframe_limits:
+            ur = min(ag.max_yaw_rate, self.limits.yaw_rate_limit(ag.cruise_speed))
+            return replace(self.params, agent=replace(ag, max_yaw_rate=ur))
+        ua, ur, uq = self.limits.law_limits(ag.cruise_speed)
+        p = replace(self.params, agent=replace(
+            ag, max_accel=min(ag.max_accel, ua), max_yaw_rate=min(ag.max_yaw_rate, ur),
+            max_pitch_rate=min(ag.max_pitch_rate, uq)))  # fmt: skip
+        if p.saturation.scheme == "none":
+            p = replace(p, saturation=replace(p.saturation, scheme="post"))
+        return p
 
 
 @dataclass

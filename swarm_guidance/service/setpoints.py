@@ -64,6 +64,15 @@ class VehicleLimits:
         limit (n = 1 / cos(bank)) if that is tighter."""
         return min(math.radians(self.max_bank_deg), math.acos(1.0 / self.max_load_factor))
 
+    def law_limits(self, speed_mps: float) -> tuple[float, float, float]:
+        """(Ua, Ur, Uq) the airframe can follow at ``speed_mps``: the level acceleration the
+        climb limit's excess power gives, Ua = g climb_max / u; the yaw rate of a level turn
+        at the bank limit, Ur = g tan(bank_max) / u; the pitch rate of a pull-up at the load
+        factor limit, Uq = g (n_max - 1) / u."""
+        u = max(speed_mps, 1e-3)
+        return (G * self.max_climb_mps / u, self.yaw_rate_limit(u),
+                G * (self.max_load_factor - 1.0) / u)  # fmt: skip
+
     def yaw_rate_limit(self, speed_mps: float) -> float:
         """Ur = g tan(bank_max) / u: the yaw rate a level turn at the bank limit gives."""
         return G * math.tan(math.radians(self.max_bank_deg)) / max(speed_mps, 1e-3)
