@@ -73,6 +73,8 @@ class FlyOptions:
     rejoin: RejoinConfig = field(default_factory=RejoinConfig)
     command_lead_s: float = 0.0  # see ServiceConfig.command_lead_s
     airframe_limits: bool = False  # see ServiceConfig.airframe_limits
+    dead_reckoning: bool = True  # see ServiceConfig (ablations)
+    pitch_channel: bool = True
     #: The uplink's capacity for the whole swarm, bytes/s (None: unlimited, as UDP).
     uplink_bytes_per_s: float | None = None
 
@@ -142,6 +144,7 @@ class ClosedLoop:
             switch_radius_m=sc.switch_radius_m, switch_rule=opts.switch_rule,
             uplink_bytes_per_s=opts.uplink_bytes_per_s, rejoin=opts.rejoin,
             command_lead_s=opts.command_lead_s, airframe_limits=opts.airframe_limits,
+            dead_reckoning=opts.dead_reckoning, pitch_channel=opts.pitch_channel,
             limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
             stream_rate_hz=opts.stream_rate_hz, vehicle=opts.vehicle,

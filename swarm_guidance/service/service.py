@@ -93,6 +93,10 @@ class ServiceConfig:
     airframe_limits: bool = False
     #: A follower with no neighbour for rejoin.after_s steers back towards the swarm.
     rejoin: RejoinConfig = field(default_factory=RejoinConfig)
+    #: Ablations (both True in flight): dead-reckon telemetry to the tick; fly the 3D law's
+    #: pitch channel (False: q = 0, each aircraft holds its altitude target).
+    dead_reckoning: bool = True
+    pitch_channel: bool = True
     #: Neighbours' telemetry is dead-reckoned this much beyond the tick, to the moment the
     #: command acts on the aircraft (uplink, autopilot and airframe lag), s.
     command_lead_s: float = 0.0
@@ -638,7 +642,8 @@ class GuidanceService:
         V = np.array([t.fix.velocity_mps if t is not None and t.fix else nan3 for t in tracks])
         rec_s = np.array([t.fix.received_s if t is not None and t.fix else now for t in tracks])
         age = np.maximum(0.0, now - rec_s)
-        R = dead_reckon(R0, V, age + self.config.command_lead_s)  # as VehicleTrack.predicted
+        lead = age + self.config.command_lead_s if self.config.dead_reckoning else 0.0 * age
+        R = dead_reckon(R0, V, lead)  # as VehicleTrack.predicted, for all at once
         is2d = self.params.model == "2d"
         if is2d:
             V[:, 2] = 0.0
@@ -694,6 +699,8 @@ class GuidanceService:
             if want:
                 self._lambda2 = (g.lambda2, now, act.size)
             c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
+            if not self.config.pitch_channel and not is2d:
+                c, sp = self._no_pitch(sub, c, air)
             member_ids = [ids[k] for k in act]
             rows, goals = self.rejoin.update(member_ids, sub.R, sub.T * sub.u[:, None],
                                              c.pairs, informed[act], now)  # fmt: skip
@@ -735,6 +742,14 @@ class GuidanceService:
         )  # fmt: skip
         self.last_record = rec
         return rec
+
+    def _no_pitch(self, sub: SwarmState, c: Controls, air: Array) -> tuple[Controls, Setpoints]:
+        """The 3D law without its pitch channel (an ablation): q = 0, climb 0."""
+        q = np.zeros_like(c.q)
+        sp = self._fns.setpoints(c.a, c.r, q, sub.T, sub.N, sub.B, sub.u, sub.R, air,
+                                 self.config.limits)  # fmt: skip
+        zero = np.zeros_like(q)
+        return replace(c, q=q), replace(sp, climb_mps=zero, pitch_rad=zero)
 
     def _note_rejoin(self, now_rejoining: set[int], now: float) -> None:
         for sid in sorted(now_rejoining - self._rejoining):
