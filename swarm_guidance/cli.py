@@ -71,11 +71,12 @@ def build_parser() -> argparse.ArgumentParser:
                    help="default reference: the thesis runs on the readable law")  # fmt: skip
     r.set_defaults(func=_reproduce)
 
-    from swarm_guidance import sweep
+    from swarm_guidance import sitl, sweep
     from swarm_guidance.service import cli as service_cli
 
     service_cli.register(sub)
     sweep.register(sub)
+    sitl.register(sub)
     try:
         from mission import cli as mission_cli
     except ImportError:  # the mission CLI is optional at import time
