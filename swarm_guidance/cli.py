@@ -37,6 +37,14 @@ def _reproduce(args: argparse.Namespace) -> int:
     from swarm_guidance.report import THESIS_RUNS, reproduce
 
     names = tuple(args.only.split(",")) if args.only else THESIS_RUNS
+    if args.flown:
+        from swarm_guidance.gap import flown_gap
+        from swarm_guidance.service.fly import FlyOptions
+
+        opts = FlyOptions(tlog=False, base_port=args.base_port, strategy=args.strategy)
+        path = flown_gap(Path(args.scenarios), Path(args.out), names, opts)
+        print(f"report: {path}")
+        return 0
     path = reproduce(Path(args.scenarios), Path(args.out), names, figures=not args.no_figures,
                      progress=not args.quiet, engine=args.engine)  # fmt: skip
     print(f"report: {path}")
@@ -69,6 +77,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true")
     r.add_argument("--engine", choices=("auto", "kernel", "reference"), default="reference",
                    help="default reference: the thesis runs on the readable law")  # fmt: skip
+    r.add_argument("--flown", action="store_true",
+                   help="the gap: each run kinematic, kinematic with the aircraft's limits, and "
+                        "flown by JSBSim aircraft through the service; writes GAP.md")
+    r.add_argument("--strategy", choices=("tecs", "attitude"), default="tecs",
+                   help="with --flown: the service's strategy")
+    r.add_argument("--base-port", type=int, default=15760, help="with --flown: UDP port")
     r.set_defaults(func=_reproduce)
 
     from swarm_guidance import sitl, sweep
