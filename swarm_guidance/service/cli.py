@@ -424,6 +424,26 @@ def _mission_from_vehicle(links: Any, sysid: int) -> tuple[np.ndarray, tuple[flo
     return np.asarray(enu), tuple(origin)
 
 
+def _flight_report(args: argparse.Namespace) -> int:
+    from swarm_guidance.service.flight_report import read_report
+
+    run = Path(args.run)
+    tlog = run / "service.tlog" if run.is_dir() else run
+    if not tlog.exists():
+        raise ScenarioError(f"{tlog}: no such tlog (give a serve --out folder or a .tlog)")
+    if args.origin:
+        o = _floats(args.origin, "origin", 3)
+    else:
+        from mission import load_local_waypoints
+
+        if not args.mission:
+            raise ScenarioError("give --origin LAT,LON,ALT or the run's --mission FILE")
+        o = list(load_local_waypoints(args.mission).origin)
+    rep = read_report(tlog, (o[0], o[1], o[2]), only_in=args.only_in)
+    print("\n".join(rep.lines()))
+    return 0
+
+
 def _compare(args: argparse.Namespace) -> int:
     from swarm_guidance.compare import compare
 
@@ -538,6 +558,16 @@ def register(sub: Any) -> None:
     _limit_options(f)
     _flight_options(f)
     f.set_defaults(func=_fly)
+
+    fr = sub.add_parser("flight-report",
+                        help="what the autopilots reported in a serve run's tlog: modes, rates, "
+                             "distances, altitudes")  # fmt: skip
+    fr.add_argument("run", help="serve --out folder (its service.tlog) or a .tlog file")
+    fr.add_argument("--origin", help="LAT,LON,ALT of the local frame")
+    fr.add_argument("--mission", help="or the run's mission file, whose home is the origin")
+    fr.add_argument("--only-in", metavar="MODE",
+                    help="count distances and altitudes only while a vehicle is in MODE")
+    fr.set_defaults(func=_flight_report)
 
     c = sub.add_parser("compare", help="side-by-side report of two runs")
     c.add_argument("run_a", help="run folder (trajectory.npz, criteria.json)")
