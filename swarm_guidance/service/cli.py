@@ -279,7 +279,9 @@ def _serve(args: argparse.Namespace) -> int:
     kw, VL = _limits(args)
     limits = VL(**kw)
     strategy = args.strategy or ("attitude" if args.autopilot == "px4" else "tecs")
-    adapter = make_adapter(args.autopilot, strategy, limits=limits)
+    trims = {k: v for k, v in (("trim_throttle", args.trim_throttle),
+                               ("trim_pitch_deg", args.trim_pitch_deg)) if v is not None}
+    adapter = make_adapter(args.autopilot, strategy, limits=limits, **trims)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     out = Path(args.out) if args.out else None
     # the mission is read before any link is opened: a bad file costs nothing
@@ -523,6 +525,11 @@ def register(sub: Any) -> None:
                    help="read operator commands from standard input: 'take N', 'take all' "
                         "(ask again for vehicles lost to a mode change)")  # fmt: skip
     s.add_argument("--signing-key", help="file with a MAVLink 2 signing key or passphrase")
+    s.add_argument("--trim-throttle", type=float, default=None,
+                   help="the airframe's cruise throttle, 0..1, for the attitude strategy "
+                        "(ArduPlane's TRIM_THROTTLE / 100; default 0.45)")
+    s.add_argument("--trim-pitch-deg", type=float, default=None,
+                   help="the airframe's cruise pitch for the attitude strategy (default 2)")
     s.add_argument("--clock", choices=("wall", "vehicles"), default="wall",
                    help="vehicles: run at the pace of the vehicles' own time (SITL with "
                         "--speedup), estimated from their time_boot; default: the wall clock")
