@@ -88,7 +88,13 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="PORT",
         help="ground-station links: aircraft i's ground-station link is PORT + 10 i",
     )
-    ap.add_argument("--stream-rate", type=float, default=10.0, help="telemetry rate, Hz")
+    ap.add_argument(
+        "--stream-rate",
+        type=float,
+        default=None,
+        help="stream every telemetry message at this rate (Hz) until a client asks otherwise "
+        "(default: ArduPlane's defaults, 1 Hz each)",
+    )
     ap.add_argument("--ring-counts", help="aircraft per ring, e.g. 5,10")
     ap.add_argument("--ring-radii", help="ring radii, m, e.g. 60,100")
     ap.add_argument("--ring-altitudes", help="ring altitudes above home, m, e.g. 100,110")
@@ -167,6 +173,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         home = _home(args.home)
         outs = tuple(_out(o) for o in args.out)
         speedup = _speedup(args.speedup)
+        if args.stream_rate is not None and not 0 < args.stream_rate <= 500:
+            raise ConfigError(f"--stream-rate must be in (0, 500] Hz, got {args.stream_rate}")
         if not 0 <= args.turbulence <= 7:
             raise ConfigError(f"--turbulence must be 0..7, got {args.turbulence}")
         probe = FlightSim(0, aircraft=args.aircraft)

@@ -8,7 +8,10 @@ Pure functions of ``(n_aircraft,)`` arrays, run at the FDM rate (120 Hz by defau
 - turn coordination on rudder: sideslip PI with damping of the yaw rate about the steady-turn
   rate ``r_turn = (g / V) sin φ cos θ``;
 - airspeed / energy on throttle: PI on the specific-energy-rate error ``V̇/g + ḣ/V``,
-  with a feedforward of the commanded climb.
+  with a feedforward of the commanded climb;
+- altitude to climb rate (at the navigation rate) as ArduPlane's TECS shapes it
+  (:func:`height_demand`, :func:`height_to_climb`): the target rate-limited, lagged, and the
+  limits shrunk while the aircraft cannot follow.
 
 Every surface gain is scheduled on dynamic pressure: the surface effectiveness grows with
 ``qbar``, so gains are multiplied by ``qbar_ref / qbar`` (clipped). Sign conventions of the
@@ -81,8 +84,12 @@ class Gains:
     pitch_max_rad: float = float(np.radians(25.0))
     climb_max_mps: float = 3.0
     sink_max_mps: float = 3.0
-    k_alt: float = 0.3
-    """Altitude error to climb-rate command, 1/s."""
+    hdem_tconst_s: float = 3.0
+    """Lag of the height demand behind the rate-limited altitude target, s (ArduPlane's
+    TECS_HDEM_TCONST)."""
+    tecs_time_const_s: float = 5.0
+    """Time constant with which the climb command closes the height error, s (ArduPlane's
+    TECS_TIME_CONST)."""
     k_climb_pitch: float = 0.06
     """Climb-rate error to pitch command, rad per m/s."""
     ki_climb_pitch: float = 0.03
@@ -114,6 +121,11 @@ X8_GAINS = Gains(
     ki_energy=0.2,
     k_climb_pitch=0.1,
     ki_climb_pitch=0.05,
+    # Faster than ArduPlane's defaults (3 s, 5 s): with the X8's 3 m/s climb limit (the SITL
+    # plane's is 5) these give a 30 m climb the time ArduPlane SITL takes (10.3 s to 90 %,
+    # tests/conformance).
+    hdem_tconst_s=1.5,
+    tecs_time_const_s=3.0,
 )
 """Gains for this project's Skywalker X8 model (``x8``)."""
 
@@ -138,7 +150,6 @@ C172X_GAINS = Gains(
     pitch_trim_rad=float(np.radians(1.9)),
     climb_max_mps=4.0,
     sink_max_mps=4.0,
-    k_alt=0.3,
     k_climb_pitch=0.05,
     ki_climb_pitch=0.03,
     roll_time_constant_s=0.75,
@@ -300,9 +311,76 @@ def climb_to_pitch(
     return clip(pitch, gains.pitch_min_rad, gains.pitch_max_rad), i
 
 
-def altitude_to_climb(alt_cmd_m: FloatArray, alt_m: FloatArray, gains: Gains) -> FloatArray:
-    """Climb-rate command (m/s, up positive) toward ``alt_cmd_m``, limited by the aircraft."""
-    return clip(gains.k_alt * (alt_cmd_m - alt_m), -gains.sink_max_mps, gains.climb_max_mps)
+@dataclass(frozen=True)
+class HeightDemand:
+    """State of the altitude command's shaping, each ``(n_aircraft,)``: the target after the
+    climb / sink rate limit (m), that lagged by ``hdem_tconst_s`` (the height demand, m), and
+    the shares of the climb and sink limits in use (in (0, 1]; they shrink while the aircraft
+    cannot follow, as TECS's ``_max_climb_scaler`` / ``_max_sink_scaler``)."""
+
+    limited_m: FloatArray
+    demand_m: FloatArray
+    climb_scale: FloatArray
+    sink_scale: FloatArray
+
+    @classmethod
+    def at(cls, alt_m: ArrayLike) -> HeightDemand:
+        """At rest at ``alt_m``: nothing to climb or descend."""
+        a = np.array(alt_m, dtype=np.float64, ndmin=1)
+        return cls(a.copy(), a.copy(), np.ones_like(a), np.ones_like(a))
+
+    def reset_where(self, mask: NDArray[np.bool_], alt_m: FloatArray) -> HeightDemand:
+        """This state with the aircraft of ``mask`` put at rest at ``alt_m``."""
+        return HeightDemand(
+            np.where(mask, alt_m, self.limited_m),
+            np.where(mask, alt_m, self.demand_m),
+            np.where(mask, 1.0, self.climb_scale),
+            np.where(mask, 1.0, self.sink_scale),
+        )
+
+
+def height_demand(
+    alt_cmd_m: FloatArray,
+    hd: HeightDemand,
+    climb_saturated: NDArray[np.bool_],
+    sink_saturated: NDArray[np.bool_],
+    gains: Gains,
+    dt_s: float,
+) -> tuple[HeightDemand, FloatArray]:
+    """One step of ArduPlane's TECS height-demand shaping (``AP_TECS::_update_height_demand``):
+    the altitude target is rate-limited at the climb and sink limits (each times its scale),
+    then lagged by ``hdem_tconst_s``; while the aircraft is saturated (throttle or pitch at
+    its limit) in the direction the demand moves, that limit's scale decays with the same
+    time constant, else both recover toward 1. Returns ``(state, demand_rate_mps)``, the rate
+    being that of the lag (fed forward as climb)."""
+    climb_lim = gains.climb_max_mps * hd.climb_scale * dt_s
+    sink_lim = gains.sink_max_mps * hd.sink_scale * dt_s
+    limited = hd.limited_m + clip(alt_cmd_m - hd.limited_m, -sink_lim, climb_lim)
+    tc = max(gains.hdem_tconst_s, 1e-3)
+    rate = (limited - hd.demand_m) / tc
+    coef = min(dt_s / (dt_s + tc), 1.0)
+    demand = limited * coef + (1.0 - coef) * hd.demand_m
+    rising, falling = demand > hd.demand_m, demand < hd.demand_m
+    decay = 1.0 - coef
+    climb_scale = np.where(
+        climb_saturated & rising, hd.climb_scale * decay, hd.climb_scale * decay + coef
+    )
+    sink_scale = np.where(
+        sink_saturated & falling, hd.sink_scale * decay, hd.sink_scale * decay + coef
+    )
+    # The other limit recovers only while this one is not held down.
+    climb_scale = np.where(sink_saturated & falling, hd.climb_scale, climb_scale)
+    sink_scale = np.where(climb_saturated & rising, hd.sink_scale, sink_scale)
+    return HeightDemand(limited, demand, climb_scale, sink_scale), rate
+
+
+def height_to_climb(
+    demand_m: FloatArray, demand_rate_mps: FloatArray, alt_m: FloatArray, gains: Gains
+) -> FloatArray:
+    """Climb-rate command (m/s, up positive) that tracks the height demand: its rate plus the
+    height error closed with ``tecs_time_const_s``, limited by the aircraft."""
+    climb = demand_rate_mps + (demand_m - alt_m) / max(gains.tecs_time_const_s, 1e-3)
+    return clip(climb, -gains.sink_max_mps, gains.climb_max_mps)
 
 
 def wrap_pi(angle_rad: FloatArray) -> FloatArray:

@@ -70,7 +70,21 @@ STREAMED = (
     ATTITUDE_TARGET,
     MISSION_CURRENT,
 )
-"""Messages streamed at the stream rate (HEARTBEAT goes at 1 Hz)."""
+"""Messages streamed (HEARTBEAT goes at 1 Hz besides)."""
+
+ARDUPLANE_DEFAULT_RATE_HZ: dict[int, float] = {
+    SYS_STATUS: 1.0,  # SRn_EXT_STAT
+    GPS_RAW_INT: 1.0,
+    MISSION_CURRENT: 1.0,
+    GLOBAL_POSITION_INT: 1.0,  # SRn_POSITION
+    ATTITUDE: 1.0,  # SRn_EXTRA1
+    VFR_HUD: 1.0,  # SRn_EXTRA2
+    SYSTEM_TIME: 1.0,  # SRn_EXTRA3
+    ATTITUDE_TARGET: 0.0,  # in no stream of ArduPlane's: sent only when asked for
+}
+"""What each link streams until a client asks otherwise, as ArduPlane does on each serial
+port: 1 Hz for every stream group (its SRn_* defaults; measured on ArduPlane SITL's serial0
+and serial1, ``tests/fixtures/arduplane/``); 0 is off."""
 
 # REQUEST_DATA_STREAM groups as ArduPilot maps them (ATTITUDE_TARGET rides with EXTRA1 here).
 DATA_STREAMS: dict[int, tuple[int, ...]] = {
@@ -203,7 +217,8 @@ class MavlinkEndpoint:
         host: address to bind (127.0.0.1 by default).
         outs: extra addresses that always receive the telemetry (a ground station on 14550).
         key: MAVLink 2 signing key; with one, unsigned input is rejected and output signed.
-        stream_rate_hz: default rate of every streamed message.
+        stream_rate_hz: default rate of every streamed message, Hz; None: ArduPlane's own
+            defaults (:data:`ARDUPLANE_DEFAULT_RATE_HZ`, 1 Hz each).
         wall_clock: wall time in s since the epoch, for SYSTEM_TIME (injected for tests).
         mission: the aircraft's mission side when this is a further link of an aircraft that
             has one already (its other endpoint's ``mission``); None: a new one.
@@ -218,7 +233,7 @@ class MavlinkEndpoint:
         host: str = "127.0.0.1",
         outs: Sequence[Address] = (),
         key: bytes | None = None,
-        stream_rate_hz: float = 10.0,
+        stream_rate_hz: float | None = None,
         wall_clock: Callable[[], float] = time.time,
         mission: SharedMission | None = None,
         link_id: int = 0,
@@ -240,7 +255,14 @@ class MavlinkEndpoint:
             self.mav.signing.timestamp = int((now - SIGNING_EPOCH) * 1e5)
         self.signed = key is not None
         self.wall_start_s = wall_clock()
-        self.interval_s: dict[int, float] = {m: 1.0 / stream_rate_hz for m in STREAMED}
+        rates = (
+            ARDUPLANE_DEFAULT_RATE_HZ
+            if stream_rate_hz is None
+            else dict.fromkeys(STREAMED, stream_rate_hz)
+        )
+        self.interval_s: dict[int, float] = {
+            m: 1.0 / rates[m] if rates[m] > 0 else math.inf for m in STREAMED
+        }
         self.interval_s[HEARTBEAT] = 1.0
         self.default_interval_s = dict(self.interval_s)
         self._due_s: dict[int, float] = {m: 0.0 for m in self.interval_s}
@@ -248,6 +270,7 @@ class MavlinkEndpoint:
         self._notices = autopilot.subscribe()
         self.received = 0
         self.sent = 0
+        self._beat_mode: int | None = None  # the mode the last HEARTBEAT carried
         self._tele: _Telemetry | None = None
         self._out = bytearray()
         self.last_error = ""
@@ -539,6 +562,10 @@ class MavlinkEndpoint:
         self.flush()
 
     def _send_due(self, now_s: float) -> None:
+        if self._beat_mode is not None and self.ap.mode != self._beat_mode:
+            # ArduPlane sends a HEARTBEAT on every link as soon as its mode changes
+            # (Plane::set_mode), whoever changed it; the 1 Hz schedule goes on.
+            self._send_stream(HEARTBEAT, now_s)
         for msg_id, interval in self.interval_s.items():
             if interval == math.inf or now_s < self._due_s[msg_id]:
                 continue
@@ -642,6 +669,7 @@ class MavlinkEndpoint:
 
     def _send_stream(self, msg_id: int, now_s: float) -> None:
         if msg_id == HEARTBEAT:
+            self._beat_mode = self.ap.mode
             self.send(self.heartbeat())
             return
         t = self._telemetry(now_s)

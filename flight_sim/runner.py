@@ -33,6 +33,11 @@ from flight_sim.sim import FlightSim, Wind
 class RunnerConfig:
     """How to run: ports, extra outputs, signing, rates and pacing.
 
+    ``stream_rate_hz``: every streamed message goes out at this rate on the first links until
+    a client asks otherwise (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM); None (the default):
+    at ArduPlane's own defaults, 1 Hz each, as on an ArduPlane serial port
+    (:data:`~flight_sim.mavlink_endpoint.ARDUPLANE_DEFAULT_RATE_HZ`).
+
     ``gcs_base_port``: aircraft i's ground-station link listens on ``gcs_base_port +
     port_step i`` (None: no such links). It streams at ``gcs_stream_rate_hz`` (None: at
     ``stream_rate_hz``) until its ground station asks otherwise; ``outs`` get only the first
@@ -44,7 +49,7 @@ class RunnerConfig:
     host: str = "127.0.0.1"
     outs: tuple[Address, ...] = ()
     key: bytes | None = None
-    stream_rate_hz: float = 10.0
+    stream_rate_hz: float | None = None
     speedup: float = 1.0
     io_divider: int = 2
     armed: bool = True

@@ -166,6 +166,10 @@ class FlightSim:
         """Aircraft that hit the ground (or whose FDM diverged): frozen where they came down."""
         self.course_bank_limit_rad = np.full(n, g.bank_max_rad)
         self.integ = Integrators.zeros(n)
+        self.height_demand = control.HeightDemand.at(np.zeros(n))
+        """The altitude command's TECS-style shaping state (see :func:`control.height_demand`)."""
+        self._pitch_at_max = np.zeros(n, dtype=bool)
+        self._pitch_at_min = np.zeros(n, dtype=bool)
         self._fdm: FdmState = self.bank.read()
         self._v_prev = self._fdm.airspeed_mps.copy()
         self._v_rate = np.zeros(n)
@@ -254,6 +258,7 @@ class FlightSim:
         self.airspeed_cmd_mps[:] = v
         self.airspeed_accel_mps2[:] = 0.0
         self.integ = Integrators.zeros(n)
+        self.height_demand = control.HeightDemand.at(pos[:, 2])
         self._fdm = self.bank.read()
         self._v_prev = self._fdm.airspeed_mps.copy()
         self._v_rate = np.zeros(n)
@@ -463,9 +468,21 @@ class FlightSim:
 
         climb_meas = -f.v_down_mps
         meas = self._measured()
-        climb_cmd = control.altitude_to_climb(self.alt_cmd_m, self._pos_enu[:, 2], g)
+        # Altitude -> climb as ArduPlane's TECS shapes it: the target rate-limited and lagged,
+        # the limits shrinking while throttle or pitch cannot follow.
+        alt = self._pos_enu[:, 2]
+        thr = self._surfaces[:, 3]
+        hd, hdem_rate = control.height_demand(
+            self.alt_cmd_m, self.height_demand, (thr >= 0.99) | self._pitch_at_max,
+            (thr <= 0.01) | self._pitch_at_min, g, dt_nav,
+        )  # fmt: skip
+        alt_hold = self.vertical_mode == ALTITUDE
+        self.height_demand = hd.reset_where(~alt_hold, alt)
+        climb_cmd = control.height_to_climb(hd.demand_m, hdem_rate, alt, g)
         climb_cmd = np.where(self.vertical_mode == CLIMB, self.climb_cmd_mps, climb_cmd)
         pitch_alt, i_climb = control.climb_to_pitch(climb_cmd, meas, self.integ.climb, g, dt_nav)
+        self._pitch_at_max = pitch_alt >= g.pitch_max_rad - 1e-6
+        self._pitch_at_min = pitch_alt <= g.pitch_min_rad + 1e-6
         alt_mode = self.vertical_mode != PITCH
         pitch_cmd = np.where(alt_mode, pitch_alt, self.pitch_cmd_rad)
         self.integ = Integrators(

@@ -35,13 +35,19 @@ def real_time_factor(n_aircraft: int, seconds: float, rate_hz: float = 120.0) ->
 def real_time_factor_mavlink(
     n_aircraft: int, seconds: float, rate_hz: float = 120.0, base_port: int = 47000
 ) -> float:
-    """As :func:`real_time_factor`, with every aircraft behind its endpoint and streaming."""
+    """As :func:`real_time_factor`, with every aircraft behind its endpoint and streaming its
+    8 messages at 10 Hz (``--stream-rate 10``, what the README's figures were measured with)."""
     sink = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sink.bind(("127.0.0.1", 0))
     sim = FlightSim(n_aircraft, dt_s=1.0 / rate_hz)
     runner = SwarmRunner(
         sim,
-        RunnerConfig(base_port=base_port, outs=(sink.getsockname(),), speedup=math.inf),
+        RunnerConfig(
+            base_port=base_port,
+            outs=(sink.getsockname(),),
+            stream_rate_hz=10.0,
+            speedup=math.inf,
+        ),
     )
     try:
         runner.start_on_rings(ring_start(n_aircraft, cruise_mps=sim.gains.cruise_mps))

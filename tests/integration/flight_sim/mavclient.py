@@ -25,7 +25,10 @@ mav = mavutil.mavlink
 
 @contextmanager
 def swarm(n: int = 1, key: bytes | None = None, **config: Any) -> Iterator[SwarmRunner]:
-    """A runner of ``n`` x8 on ring start, on free ports of 127.0.0.1."""
+    """A runner of ``n`` x8 on ring start, on free ports of 127.0.0.1, streaming at 10 Hz
+    (``--stream-rate 10``) unless ``stream_rate_hz`` says otherwise (None: ArduPlane's 1 Hz
+    defaults)."""
+    config.setdefault("stream_rate_hz", 10.0)
     sim = FlightSim(n, home=(47.397742, 8.545594, 488.0))
     runner = None
     for _ in range(20):

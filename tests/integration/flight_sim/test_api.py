@@ -197,6 +197,25 @@ def test_climb_rate_setpoint_is_held() -> None:
     assert rec["v"][-1, 0] == pytest.approx(11.0, abs=1.0)
 
 
+def test_altitude_steps_are_shaped_as_tecs_and_never_trade_the_speed() -> None:
+    sim = trimmed()
+    sim.set_altitude(0, ALT + 30.0)
+    up = record(sim, 25.0)
+    alt, t = up["pos"][:, 0, 2], up["t"] - up["t"][0]
+    # TECS-like: a gentle start (the lagged demand), 90 % in about ArduPlane SITL's 10.3 s.
+    assert alt[t <= 1.0].max() - ALT < 1.0
+    assert 9.0 <= t[np.argmax(alt >= ALT + 27.0)] <= 12.0
+    assert alt.max() <= ALT + 31.0
+    assert np.max(np.abs(up["v"][:, 0] - 11.0)) <= 1.1
+    sim.set_altitude(0, ALT)
+    down = record(sim, 40.0)
+    alt = down["pos"][:, 0, 2]
+    # Down, the X8 sinks at its idle glide: the sink limit shrinks rather than let it dive.
+    assert alt[-1] < ALT + 3.0
+    assert alt.min() >= ALT - 1.0
+    assert np.max(np.abs(down["v"][:, 0] - 11.0)) <= 1.1
+
+
 def test_launch_from_near_the_ground_climbs_to_altitude_and_never_touches_it() -> None:
     sim = FlightSim(1)
     sim.place([[0.0, 0.0, 3.0]], [0.0])

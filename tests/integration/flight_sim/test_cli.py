@@ -61,3 +61,12 @@ def test_cli_streams_every_aircraft_to_out_and_prints_status_lines() -> None:
     assert len(status) >= 3
     assert "rtf=" in status[-1]
     assert all(f"{k}:LOITER" in status[-1] for k in (1, 2, 3))
+
+
+def test_stream_rate_defaults_to_arduplanes_and_must_be_positive(capsys) -> None:
+    from flight_sim import cli
+
+    assert cli.build_parser().parse_args([]).stream_rate is None  # ArduPlane's 1 Hz each
+    assert cli.build_parser().parse_args(["--stream-rate", "10"]).stream_rate == 10.0
+    assert cli.main(["--stream-rate", "0"]) == 2
+    assert "--stream-rate" in capsys.readouterr().err

@@ -228,6 +228,20 @@ def test_ordinary_texts_stay_info_and_mission_items_reached_reach_both_links() -
         gcs.close()
 
 
+def test_a_mode_change_goes_out_in_a_heartbeat_on_both_links_at_once() -> None:
+    with gcs_swarm() as runner:
+        fc, gcs = Client(runner), GcsClient(runner)
+        for _ in range(100):  # just after a scheduled beat: the next is ~1 s away
+            if fc.of("HEARTBEAT", fc.advance(0.02)):
+                break
+        gcs.advance(0.0)
+        assert gcs.set_mode(RTL).result == mav.MAV_RESULT_ACCEPTED  # 0.05 s
+        assert [m.custom_mode for m in fc.of("HEARTBEAT", fc.advance(0.0))] == [RTL]
+        assert RTL in [m.custom_mode for m in gcs.of("HEARTBEAT", gcs.inbox[-10:])]
+        fc.close()
+        gcs.close()
+
+
 def test_stream_rates_and_packet_sequences_are_each_links_own() -> None:
     with gcs_swarm() as runner:
         fc, gcs = Client(runner), GcsClient(runner)
@@ -410,7 +424,13 @@ def test_closed_loop_serves_the_gcs_links_and_a_cut_leaves_them_up() -> None:
             return got
 
         conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        loop.run(2.0)
+        loop.run(0.5)
+        # the pilot's own rate (the link streams at ArduPlane's 1 Hz until asked)
+        conn.mav.command_long_send(
+            1, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+            1e5, 0, 0, 0, 0, 0,
+        )  # fmt: skip
+        loop.run(1.5)
         assert [m for m in drain() if m.get_type() == "HEARTBEAT"]
         loop.cut.add(0)  # the service loses aircraft 1; its pilot does not
         conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, RTL, 0, 0, 0, 0, 0)

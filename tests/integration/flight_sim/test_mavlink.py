@@ -21,8 +21,8 @@ def quat(roll: float, pitch: float = 0.0, yaw: float = 0.0) -> list[float]:
     return euler_to_quaternion(roll, pitch, yaw)
 
 
-def test_heartbeat_and_every_stream_at_the_default_rate() -> None:
-    with swarm(2) as runner:
+def test_heartbeat_and_every_stream_at_the_stream_rate() -> None:
+    with swarm(2, stream_rate_hz=10.0) as runner:
         c = Client(runner, index=1)
         got = c.advance(2.0)
         hb = c.of("HEARTBEAT", got)
@@ -42,6 +42,29 @@ def test_heartbeat_and_every_stream_at_the_default_rate() -> None:
         assert gp.lat / 1e7 == pytest.approx(st.lat_deg[1], abs=1e-5)
         assert gp.relative_alt / 1000 == pytest.approx(st.pos_enu_m[1, 2], abs=1.0)
         assert c.last("VFR_HUD").airspeed == pytest.approx(11.0, abs=1.0)
+        c.close()
+
+
+def test_unasked_a_link_streams_at_arduplanes_defaults_of_1_hz() -> None:
+    with swarm(stream_rate_hz=None) as runner:
+        c = Client(runner)
+        got = c.advance(4.0)
+        for kind in (
+            "HEARTBEAT", "SYS_STATUS", "GPS_RAW_INT", "GLOBAL_POSITION_INT", "ATTITUDE",
+            "VFR_HUD", "SYSTEM_TIME", "MISSION_CURRENT",
+        ):  # fmt: skip
+            assert 3 <= len(c.of(kind, got)) <= 5, kind
+        assert c.of("ATTITUDE_TARGET", got) == []  # ArduPlane streams it in no group
+        cmd = mav.MAV_CMD_SET_MESSAGE_INTERVAL
+        assert c.command_long(cmd, mav.MAVLINK_MSG_ID_ATTITUDE_TARGET, 1e5).result == 0
+        c.conn.mav.request_data_stream_send(1, 1, mav.MAV_DATA_STREAM_EXTRA2, 5, 1)
+        c.advance(0.1)
+        got = c.advance(2.0)
+        assert 18 <= len(c.of("ATTITUDE_TARGET", got)) <= 22
+        assert 9 <= len(c.of("VFR_HUD", got)) <= 11
+        # Interval 0 is the link's default again: 1 Hz.
+        assert c.command_long(cmd, mav.MAVLINK_MSG_ID_VFR_HUD, 0).result == 0
+        assert runner.endpoints[0].interval_s[mav.MAVLINK_MSG_ID_VFR_HUD] == 1.0
         c.close()
 
 
@@ -398,10 +421,17 @@ def test_a_crash_is_reported_and_the_vehicle_cannot_be_rearmed() -> None:
     with swarm() as runner:
         c = Client(runner)
         c.set_mode(GUIDED)
-        frame = mav.MAV_FRAME_GLOBAL_RELATIVE_ALT
-        ack = c.command_int(mav.MAV_CMD_GUIDED_CHANGE_ALTITUDE, 0, 0, 0, frame=frame, z=-50.0)
-        assert ack.result == mav.MAV_RESULT_ACCEPTED  # ArduPlane would fly into the ground too
-        got = c.advance(60.0)
+        # Nose forced 20 deg down (roll + pitch, mask 196): ArduPlane would fly into the
+        # ground too. (An altitude below the ground would not do: the X8 sinks towards it at
+        # its idle glide, about 1 m/s, and touches down.)
+        got = []
+        for _ in range(120):
+            c.conn.mav.set_attitude_target_send(0, 1, 1, 196, quat(0.0, math.radians(-20.0)),
+                                                0, 0, 0, 0.5)  # fmt: skip
+            got += c.advance(0.5)
+            if runner.sim.crashed[0]:
+                break
+        got += c.advance(1.0)
         assert runner.sim.crashed[0]
         assert any("Crash" in m.text for m in c.of("STATUSTEXT", got))
         hb = c.last("HEARTBEAT")

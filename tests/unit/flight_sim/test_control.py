@@ -135,3 +135,61 @@ def test_ring_start_lays_aircraft_tangent_counter_clockwise() -> None:
     np.testing.assert_allclose((rs.pos_enu_m[:, :2] * vel).sum(axis=1), 0.0, atol=1e-9)
     assert np.all(cross > 0)
     assert np.all(rs.direction == -1.0)
+
+
+# --------------------------------------------------------------------------------- altitude
+def run_demand(
+    target: float, seconds: float, sat_climb: bool = False, sat_sink: bool = False,
+    start: float = 0.0, dt: float = 0.025,
+) -> tuple[control.HeightDemand, float]:  # fmt: skip
+    hd = control.HeightDemand.at([start])
+    rate = np.zeros(1)
+    for _ in range(round(seconds / dt)):
+        hd, rate = control.height_demand(
+            np.array([target]), hd, np.array([sat_climb]), np.array([sat_sink]), X8_GAINS, dt
+        )
+    return hd, float(rate[0])
+
+
+def test_the_altitude_target_is_rate_limited_at_the_climb_and_sink_limits() -> None:
+    hd, _ = run_demand(30.0, 1.0)
+    assert hd.limited_m[0] == pytest.approx(X8_GAINS.climb_max_mps * 1.0)
+    hd, _ = run_demand(-30.0, 2.0)
+    assert hd.limited_m[0] == pytest.approx(-X8_GAINS.sink_max_mps * 2.0)
+    assert hd.demand_m[0] > hd.limited_m[0]  # the demand lags behind
+
+
+def test_the_height_demand_lags_the_limited_target_and_its_rate_is_the_lags() -> None:
+    dt, tc = 0.025, X8_GAINS.hdem_tconst_s
+    hd0 = control.HeightDemand(np.array([2.0]), np.array([0.5]), np.ones(1), np.ones(1))
+    hd, rate = control.height_demand(np.array([2.0]), hd0, np.zeros(1, bool), np.zeros(1, bool),
+                                     X8_GAINS, dt)  # fmt: skip
+    coef = dt / (dt + tc)
+    assert hd.demand_m[0] == pytest.approx(2.0 * coef + 0.5 * (1 - coef))
+    assert rate[0] == pytest.approx((2.0 - 0.5) / tc)
+    hd, rate = run_demand(10.0, 40.0)  # long after: at the target, at rest
+    assert hd.demand_m[0] == pytest.approx(10.0, abs=1e-3)
+    assert rate == pytest.approx(0.0, abs=1e-3)
+
+
+def test_climb_command_is_the_demands_rate_plus_the_error_over_the_time_constant() -> None:
+    climb = control.height_to_climb(np.array([105.0]), np.array([0.5]), np.array([100.0]),
+                                    X8_GAINS)  # fmt: skip
+    assert climb[0] == pytest.approx(0.5 + 5.0 / X8_GAINS.tecs_time_const_s)
+    far = control.height_to_climb(np.array([200.0, 0.0]), np.zeros(2), np.array([0.0, 200.0]),
+                                  X8_GAINS)  # fmt: skip
+    assert far.tolist() == [X8_GAINS.climb_max_mps, -X8_GAINS.sink_max_mps]
+
+
+def test_the_limit_shrinks_while_the_aircraft_cannot_follow_and_comes_back() -> None:
+    tc = X8_GAINS.hdem_tconst_s
+    hd, _ = run_demand(30.0, tc, sat_climb=True)
+    assert hd.climb_scale[0] == pytest.approx(np.exp(-1.0), rel=0.02)
+    assert hd.sink_scale[0] == 1.0
+    hd, _ = run_demand(-30.0, 2 * tc, sat_sink=True)
+    assert hd.sink_scale[0] == pytest.approx(np.exp(-2.0), rel=0.03)
+    # Saturated the other way (descending with the throttle at full) shrinks nothing.
+    hd, _ = run_demand(-30.0, tc, sat_climb=True)
+    assert (hd.climb_scale[0], hd.sink_scale[0]) == pytest.approx((1.0, 1.0))
+    reset = hd.reset_where(np.array([True]), np.array([7.0]))
+    assert (reset.limited_m[0], reset.demand_m[0], reset.climb_scale[0]) == (7.0, 7.0, 1.0)
