@@ -206,3 +206,38 @@ def test_after_a_stall_no_stale_setpoint_goes_out_and_a_mode_changed_meanwhile_i
         gcs.sock.close()
         loop.links.close()
         loop.runner.close()
+
+
+def test_a_refused_command_is_reported_and_not_repeated_blindly(tmp_path):
+    sc = load_scenario(THESIS / "2d-run1.toml")
+    loop = ClosedLoop(sc, FlyOptions(base_port=41760, gcs_base_port=41761), out=tmp_path)
+    try:
+        _fly(loop, 4.0)
+        loop.runner.autopilots[1].params["AIRSPEED_MIN"] = 30.0  # vehicle 2 refuses them all
+        _fly(loop, 20.0)
+        svc = loop.service
+        refused = [(now, sid) for now, sid, cmd, res in svc.acks.refusals if cmd == 43000]
+        assert refused
+        assert {sid for _, sid in refused} == {2}
+        notes = [e for e in svc.control.events if e.kind == "ack" and e.system_id == 2]
+        assert len(notes) == len(refused)
+        assert all("GUIDED_CHANGE_SPEED refused: DENIED" in e.text for e in notes)
+        assert svc.control.commanded(2)  # a refused speed does not end control
+    finally:
+        loop.links.close()
+        loop.runner.close()
+        if loop.tlog is not None:
+            loop.tlog.close()
+    # what went out: once refused, a speed is not asked again of vehicle 2 unless it changed by
+    # the adapter's step (no 2 s refresh of a refused value); the log's clock is sim time
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tmp_path / "flight.tlog"), dialect="ardupilotmega")
+    t0, speeds = None, []
+    while (m := log.recv_match()) is not None:
+        t0 = m._timestamp if t0 is None else t0
+        if (m.get_type() == "COMMAND_INT" and m.get_srcSystem() == 255 and m.target_system == 2
+                and m.command == 43000 and m._timestamp - t0 > 4.05):  # fmt: skip
+            speeds.append(m.param2)
+    assert len(speeds) >= 2
+    assert (np.abs(np.diff(speeds)) >= 0.2 - 1e-4).all(), speeds
