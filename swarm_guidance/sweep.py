@@ -69,7 +69,7 @@ RESULTS_FILE = "results.parquet"
 REPORT_FILE = "report.md"
 PERTURB_KEYS = ("seed", "position_m", "heading_deg", "pitch_deg", "speed_mps")
 DISTRIBUTIONS = ("uniform", "loguniform", "normal", "integers", "choice")
-ENGINES = ("auto", "kernel", "reference")
+ENGINES = ("auto", "kernel", "reference", "fly")
 _SWEEP_KEYS = {"base", "name", "engine", "grid", "random", "perturb"}
 
 
@@ -381,9 +381,14 @@ def run_point(spec: RunSpec, threads: int = 1) -> dict[str, Any]:
     try:
         sc = perturbed(scenario_from_dict(copy.deepcopy(spec.scenario)), spec.perturb)
         row["engine"] = resolve_engine(sc, spec.engine)
-        traj = simulate_scenario(sc, row["engine"], threads=threads)
+        if row["engine"] == "fly":
+            traj, sc = fly_scenario(sc)
+        else:
+            traj = simulate_scenario(sc, row["engine"], threads=threads)
         crit = evaluate(traj, sc.params)
         summ = summary(traj, sc.params, crit)
+        row["lambda2_min"] = float(np.min(traj.lambda2[traj.t >= min(1.0, traj.t[-1])]))
+        row["min_speed"] = float(np.min(traj.u))
     except Exception as e:  # every failure of a run is data, not a crash of the sweep
         row.update(status="failed", error=f"{type(e).__name__}: {e}",
                    traceback="".join(traceback.format_exception(e))[-4000:])  # fmt: skip
@@ -410,10 +415,47 @@ def run_point(spec: RunSpec, threads: int = 1) -> dict[str, Any]:
 
 def resolve_engine(sc: Scenario, engine: str) -> str:
     """``kernel`` or ``reference`` for this scenario (``auto``: the kernel unless the scenario
-    needs the reference law), as :func:`swarm_guidance.runner.choose_engine` decides."""
+    needs the reference law), as :func:`swarm_guidance.runner.choose_engine` decides; ``fly``:
+    flown by JSBSim aircraft through the guidance service (:func:`fly_scenario`)."""
+    if engine == "fly":
+        return "fly"
     from swarm_guidance.runner import choose_engine
 
     return choose_engine(sc, engine)
+
+
+def free_base_port(n_aircraft: int, tries: int = 50) -> int:
+    """A base port whose n_aircraft ports (step 10) on 127.0.0.1 are free now, at random in
+    20000-60000, so flown runs on one host's workers do not collide (a port taken between
+    this check and the run's bind fails that run, recorded like any other failure)."""
+    import random
+
+    rng = random.Random()
+    for _ in range(tries):
+        base = rng.randrange(20000, 60000 - 10 * n_aircraft, 10)
+        socks = []
+        try:
+            for i in range(n_aircraft):
+                s_ = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s_)
+                s_.bind(("127.0.0.1", base + 10 * i))
+        except OSError:
+            continue
+        finally:
+            for s_ in socks:
+                s_.close()
+        return base
+    raise OSError("no free block of UDP ports for the flown run")
+
+
+def fly_scenario(sc: Scenario) -> tuple[Any, Scenario]:
+    """Fly ``sc`` with JSBSim aircraft through the service (``fly``'s defaults: X8, tecs,
+    rejoin on) on free loopback ports; returns the flown trajectory and the scenario as flown
+    (its cruise raised to what the aircraft can fly)."""
+    from swarm_guidance.service.fly import FlyOptions, fly
+
+    run = fly(sc, FlyOptions(tlog=False, base_port=free_base_port(sc.n_agents)))
+    return run.trajectory, run.scenario
 
 
 def simulate_scenario(sc: Scenario, engine: str = "kernel", threads: int | None = None) -> Any:
