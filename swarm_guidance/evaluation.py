@@ -197,12 +197,28 @@ def energy_rate(traj: Trajectory) -> Array:
     return np.gradient(traj.V, traj.t)
 
 
+def cohesion_statistics(traj: Trajectory) -> tuple[bool, float]:
+    """Cohesion as the thesis reads it off its relative-position statistics (controller spec
+    §9): the largest pair distance at the end is below its value at the start. Returns
+    (passed, max r_ij(end) / max r_ij(0))."""
+    if traj.R.shape[1] < 2:
+        return True, 0.0
+    n = traj.R.shape[1]
+    i, j = np.triu_indices(n, k=1)
+    d0 = float(np.linalg.norm(traj.R[0][i] - traj.R[0][j], axis=1).max())
+    d1 = float(np.linalg.norm(traj.R[-1][i] - traj.R[-1][j], axis=1).max())
+    return bool(d1 < d0), d1 / d0
+
+
 def summary(
     traj: Trajectory, params: ControllerParams, criteria: list[Criterion]
 ) -> dict[str, Any]:
     """The content of criteria.json."""
     nn = nearest_neighbour_distances(traj.R[-1]) if traj.R.shape[1] > 1 else np.zeros(0)
+    coh_ok, coh_ratio = cohesion_statistics(traj)
     return {
+        "cohesion_statistics": {"passed": coh_ok, "value": coh_ratio, "limit": 1.0,
+                                "condition": "max r_ij(end) < max r_ij(0)"},
         "criteria": [
             {
                 **{k: v for k, v in asdict(c).items() if k != "judgements"},

@@ -15,7 +15,8 @@ from swarm_guidance.scenario import Scenario, load_scenario
 
 #: The reference runs in report order (controller spec §8).
 THESIS_RUNS = (
-    "2d-run1", "2d-run2", "2d-run3", "3d-run1", "3d-run2", "sat-post", "sat-pre", "sat-progressive",
+    "2d-run1", "2d-run2", "2d-run3", "2d-run2-as-printed", "2d-run3-as-printed", "3d-run1",
+    "3d-run2", "sat-post", "sat-pre", "sat-progressive",
 )  # fmt: skip
 
 
@@ -46,6 +47,27 @@ def _md_criteria(criteria: list[Criterion]) -> list[str]:
         )
         rows.append(f"| {c.id} | {c.name} | `{c.condition}` | {res} | {c.value:.4g} | "
                     f"{c.limit:.4g} | {per} |")  # fmt: skip
+    return rows
+
+
+def _thesis_form(res: RunResult) -> list[str]:
+    """The criteria as the thesis tabulates them: PASS / FAIL per criterion, per waypoint for
+    3-5, and cohesion on the statistics reading (the per-pair reading beside it)."""
+    s = res.summary["cohesion_statistics"]
+    rows = ["| criterion | thesis form | |", "|---|---|---|"]
+    for c in res.criteria:
+        if c.passed is None:
+            continue
+        verdict = "PASS" if c.passed else "FAIL"
+        if c.id == 2:
+            stats = "PASS" if s["passed"] else "FAIL"
+            rows.append(f"| 2 cohesion | {stats} (statistics: max r_end / max r_0 = "
+                        f"{s['value']:.3g}) | per pair: {verdict} ({c.value:.3g}) |")  # fmt: skip
+        elif c.judgements:
+            per = ", ".join(f"{j.label}: {'PASS' if j.passed else 'FAIL'}" for j in c.judgements)
+            rows.append(f"| {c.id} {c.name} | {verdict} | {per} |")
+        else:
+            rows.append(f"| {c.id} {c.name} | {verdict} | |")
     return rows
 
 
@@ -89,6 +111,10 @@ def reproduce(
         sec += [f"Waypoints reached at: {wt}. λ2: {s['lambda2_start']:.3g} at start, "
                 f"{s['lambda2_end']:.3g} at end. Minimum distance {s['min_distance']:.2f} m. "
                 f"Wall time {res.wall_s:.1f} s.", ""]  # fmt: skip
+        sec += ["In the thesis's form (λ2 "
+                f"{s['lambda2_start']:.3g} at start, {s['lambda2_end']:.3g} at end):", ""]
+        sec += _thesis_form(res)
+        sec += ["", "Every criterion with its measured value:", ""]
         sec += _md_criteria(res.criteria)
         if sc.params.saturation.scheme != "none":
             base_sc = without_saturation(sc)
