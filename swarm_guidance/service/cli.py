@@ -391,12 +391,14 @@ def _serve(args: argparse.Namespace) -> int:
 
             traj = recorder.trajectory(service.waypoint_times)
             traj.save(str(out / "trajectory.npz"))
+            ctl, why, obst = recorder.control_states()
             np.savez_compressed(out / "flown.npz", active=recorder.active(),
                                 commanded=recorder.commanded(),
                                 vehicle_time_s=recorder.vehicle_times(),
                                 service_time_s=recorder.service_times(),
                                 input_hz=recorder.input_rates(),
-                                ids=np.array(recorder.rows[0].ids))  # fmt: skip
+                                ids=np.array(recorder.rows[0].ids), control=ctl, why=why,
+                                obstacle=obst)  # fmt: skip
             summ = summary(traj, params, evaluate(traj, params))
             summ["bad_messages"] = links.counters.bad_total
             summ["release"] = {"released": report.released, "unconfirmed": report.unconfirmed,

@@ -91,6 +91,16 @@ class FlightRecorder:
     def active(self) -> np.ndarray:
         return np.stack([r.active for r in self.rows])
 
+    def control_states(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, n) each: every vehicle's authority state (authority.Control), why it is or is
+        not commanded, and whether it was an obstacle to the others."""
+        n = len(self.rows[0].ids)
+        state = np.array([r.control or ["-"] * n for r in self.rows])
+        why = np.array([r.why or [""] * n for r in self.rows])
+        obstacle = np.stack([r.obstacle if r.obstacle is not None else np.zeros(n, dtype=bool)
+                             for r in self.rows])  # fmt: skip
+        return state, why, obstacle
+
     def input_rates(self) -> np.ndarray:
         """(K, n) position fixes per second arriving from each vehicle at each sample."""
         n = len(self.rows[0].ids)

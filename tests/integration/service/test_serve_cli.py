@@ -86,6 +86,9 @@ def test_serve_takes_control_flies_and_hands_back_on_ctrl_c(tmp_path):
         assert z["R"].shape[1] == 3
         assert z["t"][-1] > 2.0
         assert (out / "service.tlog").stat().st_size > 10_000
+        fl = np.load(out / "flown.npz")
+        assert (fl["control"][-1] == "commanded").all()  # per vehicle, and why
+        assert fl["why"].shape == fl["control"].shape
         kinds = [json.loads(x)["kind"] for x in (out / "events.jsonl").read_text().splitlines()]
         assert kinds.count("taken") == 3
         assert kinds.count("released") == 3
