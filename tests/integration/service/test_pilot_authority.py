@@ -62,13 +62,7 @@ def _loop(port: int, **kw) -> ClosedLoop:
 
 
 def _fly(loop: ClosedLoop, seconds: float, each=None) -> None:
-    period = 1.0 / loop.opts.rate_hz
-    t_end = loop.sim.time_s + seconds
-    while loop.sim.time_s < t_end - 1e-9:
-        loop.advance(period)
-        rec = loop.tick()
-        if each is not None:
-            each(rec)
+    loop.run(seconds, None if each is None else (lambda lp, rec: each(rec)))
 
 
 def test_a_ground_station_mode_change_ends_control_for_good_and_the_rest_are_released():

@@ -31,18 +31,26 @@ def _wait_for(cond, timeout_s: float, what: str, lines) -> None:
         time.sleep(0.05)
 
 
-def test_serve_takes_control_flies_and_hands_back_on_ctrl_c(tmp_path):
-    base = 26760
+def _flight_sim(base: int, count: int, speedup: str, status_s: str, duration_s: str):
+    """flight-sim with ``count`` aircraft circling one ring, its output lines collected; the
+    ``--connect`` options of a service for them."""
     sim = subprocess.Popen(
-        [str(BIN / "flight-sim"), "--count", "3", "--base-port", str(base), "--speedup", "1",
-         "--ring-counts", "3", "--ring-radii", "60", "--ring-altitudes", "100",
-         "--home=-35.363261,149.165230,584", "--status-interval", "0.5", "--duration", "120"],
+        [str(BIN / "flight-sim"), "--count", str(count), "--base-port", str(base), "--speedup",
+         speedup, "--ring-counts", str(count), "--ring-radii", "60", "--ring-altitudes", "100",
+         "--home=-35.363261,149.165230,584", "--status-interval", status_s, "--duration",
+         duration_s],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
-    sim_lines: list = []
-    threading.Thread(target=_reader, args=(sim, sim_lines), daemon=True).start()
+    lines: list = []
+    threading.Thread(target=_reader, args=(sim, lines), daemon=True).start()
+    connects = [a for i in range(count)
+                for a in ("--connect", f"udpout:127.0.0.1:{base + 10 * i}")]  # fmt: skip
+    return sim, lines, connects
+
+
+def test_serve_takes_control_flies_and_hands_back_on_ctrl_c(tmp_path):
+    sim, sim_lines, connects = _flight_sim(26760, 3, "1", "0.5", "120")
     out = tmp_path / "serve"
-    connects = [a for i in range(3) for a in ("--connect", f"udpout:127.0.0.1:{base + 10 * i}")]
     serve = None
     try:
         _wait_for(lambda: any("LOITER" in line for _, line in sim_lines), 30, "flight-sim",
@@ -112,17 +120,8 @@ def test_a_bad_mission_file_exits_1_naming_the_file(tmp_path):
 
 
 def test_serve_follows_the_vehicles_time_when_they_run_four_times_faster(tmp_path):
-    base = 27760
-    sim = subprocess.Popen(
-        [str(BIN / "flight-sim"), "--count", "2", "--base-port", str(base), "--speedup", "4",
-         "--ring-counts", "2", "--ring-radii", "60", "--ring-altitudes", "100",
-         "--home=-35.363261,149.165230,584", "--status-interval", "2", "--duration", "400"],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-    )  # fmt: skip
-    sim_lines: list = []
-    threading.Thread(target=_reader, args=(sim, sim_lines), daemon=True).start()
+    sim, sim_lines, connects = _flight_sim(27760, 2, "4", "2", "400")
     out = tmp_path / "serve"
-    connects = [a for i in range(2) for a in ("--connect", f"udpout:127.0.0.1:{base + 10 * i}")]
     serve = None
     try:
         _wait_for(lambda: any("LOITER" in line for _, line in sim_lines), 30, "flight-sim",
