@@ -80,15 +80,11 @@ class RejoinMemory:
         """Take this tick's graph of the n members (R, V (n, 3), pairs (k, 2)); returns the
         rows of the followers that must rejoin and their goals (m, 3)."""
         n = len(ids)
-        nbr_sum = np.zeros((n, 3))
-        vel_sum = np.zeros((n, 3))
-        deg = np.zeros(n)
-        if pairs.size:
-            i, j = pairs[:, 0], pairs[:, 1]
-            for a_, b_ in ((i, j), (j, i)):
-                np.add.at(nbr_sum, a_, R[b_])
-                np.add.at(vel_sum, a_, V[b_])
-                np.add.at(deg, a_, 1.0)
+        src = np.concatenate([pairs[:, 0], pairs[:, 1]]) if pairs.size else np.zeros(0, int)
+        dst = np.concatenate([pairs[:, 1], pairs[:, 0]]) if pairs.size else np.zeros(0, int)
+        deg = np.bincount(src, minlength=n).astype(float)
+        nbr_sum = np.stack([np.bincount(src, weights=R[dst, c], minlength=n) for c in range(3)], 1)
+        vel_sum = np.stack([np.bincount(src, weights=V[dst, c], minlength=n) for c in range(3)], 1)
         new = [s for s in ids if s not in self.seen]
         if new:  # a vehicle's first view of the swarm: the whole of it
             c, v = R.mean(axis=0), V.mean(axis=0)
