@@ -31,5 +31,11 @@ bench: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/swarm-guidance reproduce --out runs/reproduce
 
+# Not part of `make test`: builds docker/Dockerfile with buildah on a Debian base made with
+# debootstrap and flies compose's demo in the image for a bounded time (root; docker/check.sh).
+.PHONY: docker-check
+docker-check:
+	bash docker/check.sh
+
 clean:
 	rm -rf runs build *.egg-info

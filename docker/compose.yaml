@@ -5,6 +5,14 @@
 # The guidance container shares the simulator's network namespace, so both talk over
 # 127.0.0.1 exactly as on one machine (the simulator binds to loopback only). To fly real
 # autopilots instead, drop the flight-sim service and point --connect at them (see README).
+#
+# serve writes its records to ../runs/compose as the image's user, uid 1000, so ../runs must be
+# writable by that uid: make it yourself first (`mkdir -p runs`; a folder that Docker makes for
+# the mount belongs to root, and serve stops with "Permission denied: 'runs/compose'"), or run
+# the guidance service as yourself with `user: "UID:GID"` (the image runs as any user id).
+#
+# `make docker-check` builds this image and runs these two commands in it with buildah, on
+# ports 35760.. instead of 5760.. (docker/check.sh).
 name: swarm-guidance
 
 services:
