@@ -277,10 +277,15 @@ def _serve(args: argparse.Namespace) -> int:
     if args.model:
         params = replace(params, model=args.model)
     kw, VL = _limits(args)
-    limits = VL(**kw)
     strategy = args.strategy or ("attitude" if args.autopilot == "px4" else "tecs")
     trims = {k: v for k, v in (("trim_throttle", args.trim_throttle),
                                ("trim_pitch_deg", args.trim_pitch_deg)) if v is not None}
+    if args.airframe:  # the file's trims, gains and limits; the command line's win
+        from swarm_guidance.airframe import load_airframe
+
+        frame = load_airframe(args.airframe)
+        kw, trims = {**frame.limits, **kw}, {**frame.attitude, **trims}
+    limits = VL(**kw)
     adapter = make_adapter(args.autopilot, strategy, limits=limits, **trims)
     key = read_signing_key(args.signing_key) if args.signing_key else None
     out = Path(args.out) if args.out else None
@@ -435,15 +440,22 @@ def _flight_report(args: argparse.Namespace) -> int:
     tlog = run / "service.tlog" if run.is_dir() else run
     if not tlog.exists():
         raise ScenarioError(f"{tlog}: no such tlog (give a serve --out folder or a .tlog)")
+    from mission import load_local_waypoints
+
     if args.origin:
         o = _floats(args.origin, "origin", 3)
+    elif not args.mission:
+        raise ScenarioError("give --origin LAT,LON,ALT or the run's --mission FILE")
     else:
-        from mission import load_local_waypoints
-
-        if not args.mission:
-            raise ScenarioError("give --origin LAT,LON,ALT or the run's --mission FILE")
         o = list(load_local_waypoints(args.mission).origin)
-    rep = read_report(tlog, (o[0], o[1], o[2]), only_in=args.only_in)
+    origin = (o[0], o[1], o[2])
+    wps = np.asarray(load_local_waypoints(args.mission, origin).enu_m) if args.mission else None
+    names = None
+    if args.autopilot == "px4":
+        from swarm_guidance.service.adapters import PX4Adapter
+
+        names = PX4Adapter().mode_name
+    rep = read_report(tlog, origin, mode_name=names, only_in=args.only_in, waypoints_m=wps)
     print("\n".join(rep.lines()))
     return 0
 
@@ -532,6 +544,10 @@ def register(sub: Any) -> None:
                         "(ArduPlane's TRIM_THROTTLE / 100; default 0.45)")
     s.add_argument("--trim-pitch-deg", type=float, default=None,
                    help="the airframe's cruise pitch for the attitude strategy (default 2)")
+    s.add_argument("--airframe", metavar="FILE",
+                   help="airframe TOML: trims and energy-controller gains of the attitude "
+                        "strategy, and vehicle limits (a shipped one by name: x8, "
+                        "px4-sih-plane); the trim and limit options override it")
     s.add_argument("--clock", choices=("wall", "vehicles"), default="wall",
                    help="vehicles: run at the pace of the vehicles' own time (SITL with "
                         "--speedup), estimated from their time_boot; default: the wall clock")
@@ -575,7 +591,10 @@ def register(sub: Any) -> None:
     fr.add_argument("--origin", help="LAT,LON,ALT of the local frame")
     fr.add_argument("--mission", help="or the run's mission file, whose home is the origin")
     fr.add_argument("--only-in", metavar="MODE",
-                    help="count distances and altitudes only while a vehicle is in MODE")
+                    help="count distances, altitudes and airspeeds only while a vehicle is in "
+                         "MODE (GUIDED, OFFBOARD, ...)")  # fmt: skip
+    fr.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                    help="whose custom-mode names to read (default ardupilot)")
     fr.set_defaults(func=_flight_report)
 
     c = sub.add_parser("compare", help="side-by-side report of two runs")

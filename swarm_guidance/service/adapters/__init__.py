@@ -9,11 +9,11 @@ from swarm_guidance.service.adapters.ardupilot import ArduPlaneAdapter
 from swarm_guidance.service.adapters.base import (
     Adapter,
     AttitudeCommand,
-    AttitudeStrategy,
     VehicleSetpoint,
     euler_to_quaternion,
     within_limits,
 )
+from swarm_guidance.service.adapters.energy import AttitudeStrategy, EnergyState
 from swarm_guidance.service.adapters.px4 import PX4Adapter
 from swarm_guidance.service.setpoints import VehicleLimits
 
@@ -44,6 +44,7 @@ __all__ = [
     "ArduPlaneAdapter",
     "AttitudeCommand",
     "AttitudeStrategy",
+    "EnergyState",
     "PX4Adapter",
     "VehicleSetpoint",
     "euler_to_quaternion",

@@ -11,8 +11,10 @@ well above 1 Hz. Strategies:
   the autopilot's energy controller keeps pitch and throttle.
 
 Every field sent is within ``limits`` after every correction (see
-:mod:`swarm_guidance.service.adapters.base`); with the attitude strategy the airspeed floor of
-:class:`AttitudeStrategy` acts too, since the autopilot then protects neither speed nor altitude.
+:mod:`swarm_guidance.service.adapters.base`). With the attitude strategy the autopilot holds
+neither speed nor altitude: pitch and thrust come from the companion's energy controller
+(:mod:`~swarm_guidance.service.adapters.energy`), its airspeed floor first, one controller
+state per vehicle.
 """
 
 from __future__ import annotations
@@ -23,11 +25,11 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from swarm_guidance.service.adapters.base import (
-    AttitudeStrategy,
     VehicleSetpoint,
     euler_to_quaternion,
     within_limits,
 )
+from swarm_guidance.service.adapters.energy import AttitudeStrategy, EnergyState
 from swarm_guidance.service.setpoints import VehicleLimits
 
 MASK_ROLL = 198
@@ -69,6 +71,8 @@ class ArduPlaneAdapter:
     altitude_step_m: float = 0.5
     altitude_refresh_s: float = 1.0
     _last_alt: dict[int, tuple[float, float]] = field(default_factory=dict, repr=False)
+    #: The energy controller's state per vehicle (attitude strategy).
+    energy: dict[int, EnergyState] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
         if self.strategy not in ("attitude", "tecs"):
@@ -79,7 +83,9 @@ class ArduPlaneAdapter:
             return []
         t_ms = int(now_s * 1000) & 0xFFFFFFFF
         if self.strategy == "attitude":
-            c = self.attitude.command(sp, self.limits)
+            c, self.energy[target_system] = self.attitude.step(
+                self.energy.get(target_system), sp, self.limits, now_s
+            )
             q = euler_to_quaternion(c.roll_rad, c.pitch_rad, sp.yaw_rad)
             return [mav.MAVLink_set_attitude_target_message(
                 t_ms, target_system, 1, MASK_ROLL_PITCH_THROTTLE, q, 0.0, 0.0, 0.0,
@@ -128,6 +134,7 @@ class ArduPlaneAdapter:
         # GUIDED_CHANGE_SPEED and the altitude last only until the mode changes: send anew
         self._last_speed.pop(target_system, None)
         self._last_alt.pop(target_system, None)
+        self.energy.pop(target_system, None)  # a new spell of control starts from the trims
         return [_set_mode(target_system, custom_mode)]
 
     def take_control_messages(self, target_system: int) -> list[Any]:

@@ -4,8 +4,9 @@ Fixed-wing offboard takes SET_ATTITUDE_TARGET with a quaternion and thrust (body
 ignored, type_mask 7). PX4 needs the setpoint stream (>= 2 Hz) running before it accepts the
 switch into OFFBOARD, and leaves OFFBOARD after COM_OF_LOSS_T (1 s) without setpoints.
 
-Attitude and thrust come from :class:`AttitudeStrategy`, within ``limits`` after every
-correction and with its airspeed floor: PX4 holds no speed of its own here.
+Attitude and thrust come from the companion's energy controller (:class:`AttitudeStrategy`,
+one state per vehicle), within ``limits`` after every correction and with its airspeed floor
+first: PX4 holds neither speed nor altitude of its own here.
 """
 
 from __future__ import annotations
@@ -15,11 +16,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import common as mav
 
-from swarm_guidance.service.adapters.base import (
-    AttitudeStrategy,
-    VehicleSetpoint,
-    euler_to_quaternion,
-)
+from swarm_guidance.service.adapters.base import VehicleSetpoint, euler_to_quaternion
+from swarm_guidance.service.adapters.energy import AttitudeStrategy, EnergyState
 from swarm_guidance.service.setpoints import VehicleLimits
 
 MASK_ATTITUDE_THRUST = 1 | 2 | 4  # ignore roll, pitch and yaw body rates
@@ -46,17 +44,22 @@ class PX4Adapter:
     release_mode: int = (MAIN_AUTO << 16) | (SUB_AUTO_LOITER << 24)
     #: PX4 accepts OFFBOARD only with a setpoint stream of at least 2 Hz already running.
     prestream_s: float = 1.0
+    #: The energy controller's state per vehicle.
+    energy: dict[int, EnergyState] = field(default_factory=dict, repr=False)
 
     def setpoint_messages(self, target_system: int, sp: VehicleSetpoint, now_s: float) -> list[Any]:
         if not sp.finite():
             return []
-        c = self.attitude.command(sp, self.limits)
+        c, self.energy[target_system] = self.attitude.step(
+            self.energy.get(target_system), sp, self.limits, now_s
+        )
         q = euler_to_quaternion(c.roll_rad, c.pitch_rad, sp.yaw_rad)
         return [mav.MAVLink_set_attitude_target_message(
             int(now_s * 1000) & 0xFFFFFFFF, target_system, 1, MASK_ATTITUDE_THRUST, q, 0.0, 0.0,
             0.0, c.thrust)]  # fmt: skip
 
     def mode_messages(self, target_system: int, custom_mode: int) -> list[Any]:
+        self.energy.pop(target_system, None)  # a new spell of control starts from the trims
         return [_set_mode(target_system, (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF)]
 
     def take_control_messages(self, target_system: int) -> list[Any]:

@@ -45,7 +45,8 @@ def test_quaternion_round_trip():
 
 
 def test_ardupilot_attitude_strategy_fields():
-    a = ArduPlaneAdapter(strategy="attitude", attitude=AttitudeStrategy(trim_pitch_deg=2.0))
+    att = AttitudeStrategy(trim_pitch_deg=2.0, climb_full_throttle_mps=6.0)
+    a = ArduPlaneAdapter(strategy="attitude", attitude=att)
     msgs = [wire(m) for m in a.setpoint_messages(4, SP, 12.345)]
     assert [m.get_type() for m in msgs] == ["SET_ATTITUDE_TARGET"]
     m = msgs[0]
@@ -53,10 +54,13 @@ def test_ardupilot_attitude_strategy_fields():
     assert (m.target_system, m.target_component, m.time_boot_ms) == (4, 1, 12345)
     roll, pitch, yaw = quaternion_to_euler(list(m.q))
     assert roll == pytest.approx(-0.3, abs=1e-6)
-    assert pitch == pytest.approx(0.05 + math.radians(2.0), abs=1e-6)
+    # the energy controller, no history, altitude unknown: ḣ_d = 1 (the commanded climb),
+    # V̇_d = (14 - 12) / 2 = 1, k = 14 / g; e_T = 1 + k, e_B = 1 - k
+    k = 14.0 / 9.80665
+    assert pitch == pytest.approx(math.radians(2.0) + (1.0 + 0.5 * (1.0 - k)) / 14.0, abs=1e-6)
     assert yaw == pytest.approx(1.2, abs=1e-6)
-    # throttle = 0.45 + 0.08 (14 - 12) + 0.06 * 1 = 0.67
-    assert m.thrust == pytest.approx(0.67, abs=1e-6)
+    # throttle = ff(1.5 e_T) = 0.45 + (1 - 0.45) / 6 * 1.5 (1 + k) = 0.78380
+    assert m.thrust == pytest.approx(0.45 + 0.55 / 6.0 * 1.5 * (1.0 + k), abs=1e-6)
     assert (m.body_roll_rate, m.body_pitch_rate, m.body_yaw_rate) == (0.0, 0.0, 0.0)
 
 

@@ -27,7 +27,7 @@ from swarm_guidance.service.adapters import (
     VehicleSetpoint,
     make_adapter,
 )
-from swarm_guidance.service.adapters.base import quaternion_to_euler
+from swarm_guidance.service.adapters.base import quaternion_to_euler, within_limits
 from swarm_guidance.service.setpoints import G, VehicleLimits
 
 pytestmark = pytest.mark.timeout(60)
@@ -110,16 +110,25 @@ def vehicle_limits(draw) -> VehicleLimits:
 
 @st.composite
 def attitude_strategies(draw) -> AttitudeStrategy:
+    """Any valid energy controller: wild trims, schedules on or off, any gains."""
     t0, t1 = sorted(draw(st.tuples(st.floats(0.0, 1.0), st.floats(0.0, 1.0))))
+    trim_pitch = draw(st.floats(-30.0, 30.0))
+    sched = draw(st.booleans())
     return AttitudeStrategy(
-        trim_pitch_deg=draw(st.floats(-30.0, 30.0)),
-        k_alt=draw(st.floats(0.0, 0.2)),
-        max_alt_correction_deg=draw(st.floats(0.0, 30.0)),
+        trim_pitch_deg=trim_pitch,
         trim_throttle=draw(st.floats(-0.5, 1.5)),
-        k_speed=draw(st.floats(0.0, 0.5)),
-        k_climb=draw(st.floats(-0.5, 0.5)),
+        trim_airspeed_mps=draw(st.floats(1.0, 60.0)) if sched else math.nan,
+        throttle_per_mps=draw(st.floats(-0.2, 0.2)),
+        zero_lift_pitch_deg=trim_pitch - draw(st.floats(0.1, 20.0)) if sched else math.nan,
         min_throttle=t0,
         max_throttle=t1,
+        climb_full_throttle_mps=draw(st.floats(0.1, 20.0)),
+        sink_idle_mps=draw(st.floats(0.1, 30.0)),
+        altitude_tc_s=draw(st.floats(0.1, 30.0)),
+        speed_tc_s=draw(st.floats(0.1, 30.0)),
+        max_accel_mps2=draw(st.floats(0.1, 10.0)),
+        k_thrust=draw(st.floats(0.0, 5.0)),
+        k_pitch=draw(st.floats(0.0, 5.0)),
         floor_margin_mps=draw(st.floats(0.0, 5.0)),
         k_floor_deg=draw(st.floats(0.0, 10.0)),
         floor_pitch_deg=draw(st.floats(-60.0, 10.0)),
@@ -181,8 +190,8 @@ def test_airspeed_floor_is_monotone_and_only_lowers_the_pitch(sp, lim, att, v1, 
     if c.floor_active:
         assert c.thrust == att.max_throttle
         assert c.pitch_rad >= math.radians(lim.min_pitch_deg)  # bounded below
-        assert c.pitch_rad <= max(math.radians(att.trim_pitch_deg),
-                                  math.radians(lim.min_pitch_deg))  # fmt: skip
+        trim = att.trim_pitch_rad(att.speed_demand(within_limits(sp, lim), lim))
+        assert c.pitch_rad <= max(trim, math.radians(lim.min_pitch_deg)) + 1e-12
 
 
 # ---------------------------------------------------------------- hand-worked cases
@@ -202,25 +211,32 @@ def sent_attitude(kind: str, sp: VehicleSetpoint, lim: VehicleLimits, att: Attit
 
 @pytest.mark.parametrize("kind", ["ardupilot-attitude", "px4-attitude"])
 def test_pitch_at_its_limit_with_a_30_m_altitude_error_goes_out_at_20_deg(kind):
-    # flight path 20 deg (the limit) + trim 2 + altitude correction min(0.02 * 30, 6 deg)
-    # made 28 deg before; the limit now comes after every correction
+    # 30 m low at 16 m/s: ḣ_d = clip(30 / 4, -3, 4) = 4 m/s, pitch 2° + 1.5 * 4 / 16 rad
+    # = 23.5° before the limit; the limit comes after every correction
     sp = level(pitch_rad=math.radians(20.0), altitude_m=130.0, altitude_now_m=100.0)
     _, pitch, _ = sent_attitude(kind, sp, VehicleLimits(), AttitudeStrategy())
     assert math.degrees(pitch) == pytest.approx(20.0, abs=1e-4)
 
 
 @pytest.mark.parametrize("kind", ["ardupilot-attitude", "px4-attitude"])
-def test_pitch_at_its_nose_down_limit_with_a_30_m_altitude_error_goes_out_at_minus_15_deg(kind):
-    # -15 + 2 - 6 = -19 deg before
+def test_a_30_m_altitude_error_above_asks_the_sink_limit_and_the_pitch_limit_still_binds(kind):
+    # 16 m/s, 30 m too high: ḣ_d = clip(-30 / 4, -3, 4) = -3 m/s, no speed error, so
+    # pitch = 2° + (ḣ_d + 0.5 (ḣ_d - 0)) / 16 = 2° - 4.5 / 16 rad = -14.114°
     sp = level(pitch_rad=math.radians(-15.0), altitude_m=100.0, altitude_now_m=130.0)
     _, pitch, _ = sent_attitude(kind, sp, VehicleLimits(), AttitudeStrategy())
-    assert math.degrees(pitch) == pytest.approx(-15.0, abs=1e-4)
+    assert math.degrees(pitch) == pytest.approx(2.0 - math.degrees(4.5 / 16.0), abs=1e-4)
+    # with a -10° limit the limit comes after every correction
+    lim = VehicleLimits(min_pitch_deg=-10.0)
+    _, pitch, _ = sent_attitude(kind, sp, lim, AttitudeStrategy())
+    assert math.degrees(pitch) == pytest.approx(-10.0, abs=1e-4)
 
 
 @pytest.mark.parametrize("kind", ["ardupilot-attitude", "px4-attitude"])
 def test_below_the_airspeed_floor_thrust_is_full_and_the_nose_goes_down(kind):
     # 9 m/s against min_airspeed 12 (+ 0.5 margin): d = 3.5 m/s; the swarm asks 10 deg of
-    # flight path, pitch 12 deg with the 2 deg trim; cap = 2 - 2 * 3.5 = -5 deg
+    # flight path at 12 m/s; the speed demand is at least 12 + 2 * 0.5 = 13 m/s. The law alone
+    # pitches down for the speed: V̇_d = min((13 - 9) / 2, 1.5) = 1.5, k = 13 / g, ḣ_b = 0
+    # (faded), pitch = 2° + 0.5 (-k 1.5) / 13 rad = -2.38°; the floor's cap 2 - 2 * 3.5 = -5°
     lim = VehicleLimits(min_airspeed_mps=12.0)
     att = AttitudeStrategy(trim_pitch_deg=2.0, max_throttle=0.9)
     sp = level(pitch_rad=math.radians(10.0), airspeed_mps=12.0, airspeed_now_mps=9.0)
@@ -231,33 +247,44 @@ def test_below_the_airspeed_floor_thrust_is_full_and_the_nose_goes_down(kind):
     assert roll == pytest.approx(0.2, abs=1e-6)  # roll is the swarm's
 
 
-def test_the_floors_pitch_cap_falls_with_the_deficit_and_stops_at_the_floor_pitch():
+def test_the_floors_pitch_cap_takes_over_from_the_law_as_the_deficit_grows():
     att = AttitudeStrategy(trim_pitch_deg=2.0, k_floor_deg=2.0, floor_pitch_deg=-10.0)
     lim = VehicleLimits(min_airspeed_mps=12.0)
-    sp = level(pitch_rad=math.radians(15.0))
+    sp = level(pitch_rad=math.radians(15.0))  # 16 m/s asked, level at the target altitude
     caps = [math.degrees(att.command(replace(sp, airspeed_now_mps=v), lim).pitch_rad)
-            for v in (12.5, 12.0, 11.0, 9.0, 5.0, 0.0)]  # fmt: skip
-    # d = 0 (inactive: 15 + 2 = 17), 0.5, 1.5, 3.5, 7.5, 12.5
-    assert caps == pytest.approx([17.0, 1.0, -1.0, -5.0, -10.0, -10.0])
+            for v in (12.0, 11.0, 9.0, 5.0, 0.0)]  # fmt: skip
+    # d = 0.5, 1.5, 3.5, 7.5, 12.5: caps 1, -1, -5, -10, -10; the law itself asks
+    # 2° + 0.5 (-(16 / g) 1.5) / 16 rad = -2.38° (V̇_d at its 1.5 m/s² limit)
+    law = 2.0 - math.degrees(0.5 * (16.0 / G) * 1.5 / 16.0)
+    assert law == pytest.approx(-2.3819, abs=1e-4)
+    assert caps == pytest.approx([law, law, -5.0, -10.0, -10.0])
     # a pitch limit above the floor pitch bounds the cap
     tight = VehicleLimits(min_airspeed_mps=12.0, min_pitch_deg=-4.0)
     assert math.degrees(att.command(replace(sp, airspeed_now_mps=0.0), tight).pitch_rad) == (
         pytest.approx(-4.0))  # fmt: skip
-    # and the floor never raises a lower pitch the swarm asked for
-    down = replace(sp, pitch_rad=math.radians(-12.0), airspeed_now_mps=9.0)
-    assert math.degrees(att.command(down, lim).pitch_rad) == pytest.approx(-10.0)
+    # and the floor never raises a lower pitch the law asked for (30 m too high)
+    down = replace(sp, altitude_now_m=130.0, airspeed_now_mps=11.0)
+    plain = att.command(replace(down, airspeed_now_mps=50.0), lim).pitch_rad
+    assert att.command(down, lim).pitch_rad <= plain
 
 
 @pytest.mark.parametrize("kind", ["ardupilot-attitude", "px4-attitude"])
 def test_well_above_the_airspeed_floor_the_floor_does_nothing(kind):
-    # 20 m/s against 12 + 0.5: the plain law, by hand: pitch 0.05 rad + 2 deg + 0.02 * 5 m,
-    # thrust 0.45 + 0.08 (21 - 20) + 0.06 * 1 = 0.59
+    # 20 m/s against 12 + 0.5, 21 asked, 0.5 m below the target; by hand (no history):
+    # ḣ_d = 0.5 / 4 = 0.125, V̇_d = (21 - 20) / 2 = 0.5, k = 21 / g = 2.14140
+    # e_T = 0.125 + 1.07070 = 1.19570, e_B = 0.125 - 1.07070 = -0.94570
+    # pitch  = 2° + (0.125 + 0.5 e_B) / 21 = 0.034907 - 0.016564 = 0.018342 rad
+    # thrust = ff(1.5 e_T) = 0.45 + (1 - 0.45) / 3 * 1.79355 = 0.77882
     lim = VehicleLimits(min_airspeed_mps=12.0)
-    sp = level(pitch_rad=0.05, airspeed_mps=21.0, airspeed_now_mps=20.0, climb_mps=1.0,
-               altitude_m=105.0)  # fmt: skip
+    sp = level(pitch_rad=0.05, airspeed_mps=21.0, airspeed_now_mps=20.0, climb_mps=0.0,
+               altitude_m=100.5)  # fmt: skip
     _, pitch, thrust = sent_attitude(kind, sp, lim, AttitudeStrategy())
-    assert pitch == pytest.approx(0.05 + math.radians(2.0) + 0.1, abs=1e-6)
-    assert thrust == pytest.approx(0.59, abs=1e-6)
+    k = 21.0 / G
+    e_t, e_b = 0.125 + 0.5 * k, 0.125 - 0.5 * k
+    assert pitch == pytest.approx(math.radians(2.0) + (0.125 + 0.5 * e_b) / 21.0, abs=1e-6)
+    assert pitch == pytest.approx(0.018342, abs=1e-6)
+    assert thrust == pytest.approx(0.45 + 0.55 / 3.0 * 1.5 * e_t, abs=1e-6)
+    assert thrust == pytest.approx(0.77882, abs=1e-5)
     # whatever the floor's own settings
     other = AttitudeStrategy(k_floor_deg=9.0, floor_pitch_deg=-40.0, floor_margin_mps=4.0)
     assert sent_attitude(kind, sp, lim, other) == (
