@@ -27,6 +27,11 @@ channel.
 
 Times are simulated seconds (the clock of the :class:`FlightSim`), so expiries scale with the
 simulation speed-up as they do in SITL.
+
+:class:`PX4Autopilot` is the PX4 personality (``flight-sim --autopilot px4``): PX4's custom
+modes (main mode << 16 | sub mode << 24) MANUAL, AUTO.LOITER, AUTO.MISSION, AUTO.RTL and
+OFFBOARD, each flown by the ArduPlane behaviour of the same kind; OFFBOARD as PX4 fixed-wing
+offboard with attitude setpoints (see its docstring).
 """
 
 from __future__ import annotations
@@ -291,6 +296,22 @@ class Autopilot:
         return float(e), float(n), float(up)
 
     # ----------------------------------------------------------------------------- modes
+    #: Which autopilot this imitates ("ardupilot" | "px4"); the endpoint speaks accordingly.
+    personality = "ardupilot"
+
+    @property
+    def custom_mode(self) -> int:
+        """The mode as HEARTBEAT.custom_mode carries it (ArduPlane's number)."""
+        return self.mode
+
+    @property
+    def mode_name(self) -> str:
+        return MODE_NAMES.get(self.mode, str(self.mode))
+
+    def set_custom_mode(self, custom_mode: int) -> int:
+        """SET_MODE's custom mode (ArduPlane's number here); returns a MAV_RESULT."""
+        return self.set_mode(custom_mode)
+
     def set_mode(self, mode: int) -> int:
         """Switch to ArduPlane mode number ``mode``; returns a MAV_RESULT."""
         if mode not in MODE_NAMES:
@@ -689,3 +710,156 @@ class Autopilot:
         if command == CMD_NAV_LOITER_UNLIM:
             return self.set_mode(LOITER)
         return UNSUPPORTED
+
+
+# ---------------------------------------------------------------------------------- PX4
+def px4_mode(main: int, sub: int = 0) -> int:
+    """PX4's custom mode: main mode in bits 16-23, sub mode in bits 24-31."""
+    return (main << 16) | (sub << 24)
+
+
+PX4_MANUAL = px4_mode(1)
+PX4_LOITER = px4_mode(4, 3)
+PX4_MISSION = px4_mode(4, 4)
+PX4_RTL = px4_mode(4, 5)
+PX4_OFFBOARD = px4_mode(6)
+#: The PX4 modes flown here, and the behaviour (ArduPlane mode) that flies each.
+PX4_BEHAVIOUR = {PX4_MANUAL: MANUAL, PX4_LOITER: LOITER, PX4_MISSION: AUTO, PX4_RTL: RTL,
+                 PX4_OFFBOARD: GUIDED}  # fmt: skip
+PX4_MODE_NAMES = {PX4_MANUAL: "MANUAL", PX4_LOITER: "AUTO.LOITER", PX4_MISSION: "AUTO.MISSION",
+                  PX4_RTL: "AUTO.RTL", PX4_OFFBOARD: "OFFBOARD"}  # fmt: skip
+#: PX4 main modes that exist but are not flown here (ALTCTL, POSCTL, ACRO, STABILIZED, ...).
+PX4_KNOWN_MAIN = frozenset(range(1, 11))
+#: The setpoint stream OFFBOARD needs before the switch (PX4 user guide: at least 2 Hz).
+OFFBOARD_STREAM_HZ = 2.0
+#: PX4's text when the offboard loss (or another) failsafe takes over.
+PX4_FAILSAFE_TEXT = "Failsafe activated"
+#: SET_ATTITUDE_TARGET type_mask bits as PX4 reads them: ignore the throttle, the attitude.
+PX4_IGNORE_THRUST, PX4_IGNORE_ATTITUDE = 64, 128
+
+
+class PX4Autopilot(Autopilot):
+    """The PX4 personality (observed on PX4 SIH's fixed-wing plane, PX4 main 2026-03; see the
+    project's ``flight.md``):
+
+    - HEARTBEAT.custom_mode is PX4's (main << 16 | sub << 24); DO_SET_MODE takes param2 main,
+      param3 sub; SET_MODE the encoded custom mode. MANUAL, AUTO.LOITER, AUTO.MISSION,
+      AUTO.RTL and OFFBOARD are flown; other PX4 modes are UNSUPPORTED here, unknown ones
+      DENIED.
+    - OFFBOARD is accepted only while a setpoint stream of at least 2 Hz runs (two
+      SET_ATTITUDE_TARGETs within the last second, the last within half a second);
+      otherwise TEMPORARILY_REJECTED, as PX4 answers a mode it cannot enter.
+    - SET_ATTITUDE_TARGET is honoured only in OFFBOARD: the quaternion's roll and pitch unless
+      type_mask bit 7 (ignore attitude), ``thrust`` as throttle unless bit 6; body rates are
+      not flown; yaw is not used (no rudder). Setpoints hold until the next one: no 3 s expiry.
+    - After ``COM_OF_LOSS_T`` (parameter, 1 s) without a setpoint in OFFBOARD: a CRITICAL
+      STATUSTEXT "Failsafe activated" and AUTO.RTL (loiter about home at RTL_ALTITUDE).
+    - ArduPlane's GUIDED_CHANGE_* commands are UNSUPPORTED.
+
+    The endpoint answers every COMMAND_ACK twice, ignores REQUEST_DATA_STREAM and sends a
+    HEARTBEAT only at 1 Hz (no extra one on a mode change), as PX4 does.
+    """
+
+    personality = "px4"
+
+    def __init__(self, sim: FlightSim, index: int, system_id: int, armed: bool = True,
+                 mode: int = LOITER) -> None:  # fmt: skip
+        super().__init__(sim, index, system_id, armed=armed, mode=mode)
+        self.params["COM_OF_LOSS_T"] = 1.0
+        self._setpoints_s: deque[float] = deque(maxlen=16)
+
+    @property
+    def custom_mode(self) -> int:
+        return {v: k for k, v in PX4_BEHAVIOUR.items()}.get(self.mode, PX4_LOITER)
+
+    @property
+    def mode_name(self) -> str:
+        return PX4_MODE_NAMES.get(self.custom_mode, str(self.custom_mode))
+
+    @property
+    def last_setpoint_s(self) -> float:
+        return self._setpoints_s[-1] if self._setpoints_s else -math.inf
+
+    def offboard_stream(self, now_s: float) -> bool:
+        """Whether a setpoint stream of at least OFFBOARD_STREAM_HZ is running at ``now_s``."""
+        recent = [t for t in self._setpoints_s if now_s - 1.0 < t <= now_s]
+        return len(recent) >= OFFBOARD_STREAM_HZ and now_s - recent[-1] <= 1 / OFFBOARD_STREAM_HZ
+
+    def set_custom_mode(self, custom_mode: int) -> int:
+        """Switch to PX4 mode ``custom_mode``; returns a MAV_RESULT (see the class)."""
+        main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
+        cm = px4_mode(main, sub)
+        if cm not in PX4_BEHAVIOUR:
+            return UNSUPPORTED if main in PX4_KNOWN_MAIN else DENIED
+        if cm == PX4_OFFBOARD:
+            if not self.offboard_stream(self.sim.time_s):
+                return TEMPORARILY_REJECTED
+            kept = (self.roll, self.pitch, self.throttle)
+            result = self.set_mode(GUIDED)
+            self.roll, self.pitch, self.throttle = kept  # the stream's last setpoint at once
+            self._apply()
+            return result
+        return self.set_mode(PX4_BEHAVIOUR[cm])
+
+    def command(self, command: int, params: Sequence[float], frame: int = 0, x: float = 0.0,
+                y: float = 0.0, z: float = 0.0, is_int: bool = False) -> int:  # fmt: skip
+        if command == CMD_DO_SET_MODE:
+            self.counters.commands[command] = self.counters.commands.get(command, 0) + 1
+            p = [float(v) for v in params] + [0.0] * (3 - len(params))
+            if not as_int(p[0], 0) & 1:
+                return DENIED
+            return self.set_custom_mode(px4_mode(as_int(p[1], 0) & 0xFF, as_int(p[2], 0) & 0xFF))
+        if command in (CMD_GUIDED_CHANGE_SPEED, CMD_GUIDED_CHANGE_ALTITUDE,
+                       CMD_GUIDED_CHANGE_HEADING):  # fmt: skip
+            self.counters.commands[command] = self.counters.commands.get(command, 0) + 1
+            return UNSUPPORTED
+        return super().command(command, params, frame, x, y, z, is_int)
+
+    def attitude_target(self, type_mask: int, q: Sequence[float], thrust: float,
+                        now_s: float) -> bool:  # fmt: skip
+        """SET_ATTITUDE_TARGET as PX4 fixed-wing offboard reads it. Returns False if not
+        flown (outside OFFBOARD, or refused); the stream counts for OFFBOARD either way."""
+        use_att = not type_mask & PX4_IGNORE_ATTITUDE
+        use_thr = not type_mask & PX4_IGNORE_THRUST
+        if not all(math.isfinite(v) for v in (*q, thrust)) or not (use_att or use_thr):
+            self.counters.refused_setpoints += 1
+            return False
+        w, x, y, z = q
+        norm = math.sqrt(w * w + x * x + y * y + z * z)
+        if use_att and norm < 1e-6:
+            self.counters.refused_setpoints += 1
+            return False
+        self._setpoints_s.append(now_s)
+        if use_att:
+            w, x, y, z = w / norm, x / norm, y / norm, z / norm
+            self.roll = Override(math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)), now_s)
+            self.pitch = Override(math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))), now_s)
+        if use_thr:
+            self.throttle = Override(min(max(thrust, 0.0), 1.0), now_s)
+        if self.mode != GUIDED:
+            return False
+        self._apply(now_s)
+        return True
+
+    def position_target_altitude(self, alt_m: float, frame: int) -> bool:
+        return False  # fixed-wing offboard here flies attitude setpoints only
+
+    def _apply_guided(self, now: float, cruise: float, lim: float) -> None:
+        """OFFBOARD: the last setpoint's roll, pitch and throttle, held until the next."""
+        sim, i = self.sim, self.index
+        sim.set_rudder_override(i, math.nan)
+        if self.roll.last_s > -math.inf:
+            sim.set_bank(i, float(np.clip(self.roll.value, -lim, lim)))
+        if self.pitch.last_s > -math.inf:
+            sim.set_pitch(i, self.pitch.value)
+        if self.throttle.last_s > -math.inf:
+            sim.set_throttle(i, float(np.clip(self.throttle.value, 0.0, 1.0)))
+
+    def tick(self, now_s: float) -> None:
+        """The offboard-loss failsafe; otherwise as the base (crash, AUTO's progress)."""
+        if self.sim.crashed[self.index] or self.mode != GUIDED:
+            super().tick(now_s)
+            return
+        if now_s - self.last_setpoint_s > self.params["COM_OF_LOSS_T"]:
+            self._say(PX4_FAILSAFE_TEXT, SEVERITY_CRITICAL)
+            self.set_mode(RTL)

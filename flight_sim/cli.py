@@ -107,6 +107,13 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", help="MAVLink 2 signing: passphrase or 64 hex digits")
     ap.add_argument("--disarmed", action="store_true", help="start disarmed (motor off)")
     ap.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="the autopilot imitated: ArduPlane (default) or PX4 (custom modes, OFFBOARD with "
+        "its 2 Hz pre-stream and COM_OF_LOSS_T failsafe, ACKs twice)",
+    )
+    ap.add_argument(
         "--launch",
         type=float,
         metavar="HEIGHT",
@@ -197,6 +204,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             io_divider=max(1, round(args.rate / 60.0)),
             armed=not args.disarmed,
             gcs_base_port=args.gcs,
+            autopilot=args.autopilot,
         )
         runner = SwarmRunner(sim, config)
     except (FlightSimError, OSError) as exc:

@@ -1,4 +1,5 @@
-"""One aircraft's MAVLink 2 endpoint over UDP, speaking as ArduPlane does.
+"""One aircraft's MAVLink 2 endpoint over UDP, speaking as ArduPlane does (or as PX4 does,
+for a :class:`~flight_sim.autopilot.PX4Autopilot`: see :class:`MavlinkEndpoint`).
 
 This module and :mod:`mission.protocol` (the mission-protocol state machine it uses) are the
 only ones in the simulator that touch pymavlink. It owns a UDP socket bound to
@@ -85,6 +86,20 @@ ARDUPLANE_DEFAULT_RATE_HZ: dict[int, float] = {
 """What each link streams until a client asks otherwise, as ArduPlane does on each serial
 port: 1 Hz for every stream group (its SRn_* defaults; measured on ArduPlane SITL's serial0
 and serial1, ``tests/fixtures/arduplane/``); 0 is off."""
+
+PX4_ONBOARD_DEFAULT_RATE_HZ: dict[int, float] = {
+    SYS_STATUS: 5.0,
+    GPS_RAW_INT: 10.0,  # "unlimited" in PX4: each new fix
+    MISSION_CURRENT: 0.0,
+    GLOBAL_POSITION_INT: 50.0,
+    ATTITUDE: 100.0,
+    VFR_HUD: 10.0,
+    SYSTEM_TIME: 1.0,
+    ATTITUDE_TARGET: 10.0,
+}
+"""What PX4's offboard link (``mavlink start ... -m onboard``, UDP 14540 + i) streams by
+default (``configure_streams_to_default``, MAVLINK_MODE_ONBOARD, PX4 main 2026-03). Sent at
+most once per I/O step (60 Hz at the default rate)."""
 
 # REQUEST_DATA_STREAM groups as ArduPilot maps them (ATTITUDE_TARGET rides with EXTRA1 here).
 DATA_STREAMS: dict[int, tuple[int, ...]] = {
@@ -211,6 +226,11 @@ class SharedMission:
 class MavlinkEndpoint:
     """MAVLink endpoint of one aircraft on ``host:port`` (UDP).
 
+    For a PX4 autopilot (``autopilot.personality == "px4"``) it speaks as PX4 does: the
+    HEARTBEAT says MAV_AUTOPILOT_PX4 with PX4's custom mode, every COMMAND_ACK goes out twice,
+    REQUEST_DATA_STREAM is ignored (SET_MESSAGE_INTERVAL works), a mode change brings no extra
+    HEARTBEAT, and the default streams are PX4's offboard link's.
+
     Args:
         autopilot: the aircraft's autopilot.
         port: UDP port to listen on.
@@ -218,7 +238,8 @@ class MavlinkEndpoint:
         outs: extra addresses that always receive the telemetry (a ground station on 14550).
         key: MAVLink 2 signing key; with one, unsigned input is rejected and output signed.
         stream_rate_hz: default rate of every streamed message, Hz; None: ArduPlane's own
-            defaults (:data:`ARDUPLANE_DEFAULT_RATE_HZ`, 1 Hz each).
+            defaults (:data:`ARDUPLANE_DEFAULT_RATE_HZ`, 1 Hz each), or PX4's offboard link's
+            (:data:`PX4_ONBOARD_DEFAULT_RATE_HZ`) for a PX4 autopilot.
         wall_clock: wall time in s since the epoch, for SYSTEM_TIME (injected for tests).
         mission: the aircraft's mission side when this is a further link of an aircraft that
             has one already (its other endpoint's ``mission``); None: a new one.
@@ -255,11 +276,12 @@ class MavlinkEndpoint:
             self.mav.signing.timestamp = int((now - SIGNING_EPOCH) * 1e5)
         self.signed = key is not None
         self.wall_start_s = wall_clock()
-        rates = (
-            ARDUPLANE_DEFAULT_RATE_HZ
-            if stream_rate_hz is None
-            else dict.fromkeys(STREAMED, stream_rate_hz)
+        defaults = (
+            PX4_ONBOARD_DEFAULT_RATE_HZ
+            if autopilot.personality == "px4"
+            else ARDUPLANE_DEFAULT_RATE_HZ
         )
+        rates = defaults if stream_rate_hz is None else dict.fromkeys(STREAMED, stream_rate_hz)
         self.interval_s: dict[int, float] = {
             m: 1.0 / rates[m] if rates[m] > 0 else math.inf for m in STREAMED
         }
@@ -349,12 +371,18 @@ class MavlinkEndpoint:
         elif kind not in _QUIET:
             self.ap.counters.unknown_messages += 1
 
+    @property
+    def px4(self) -> bool:
+        """Whether this endpoint speaks as PX4 (its autopilot's personality)."""
+        return self.ap.personality == "px4"
+
     def _ack(self, command: int, result: int, msg: Any) -> None:
-        self.send(
-            self.mav.command_ack_encode(
-                command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
-            )
+        ack = self.mav.command_ack_encode(
+            command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
+        self.send(ack)
+        if self.px4:  # PX4 answers every command twice
+            self.send(ack)
 
     def _on_command_long(self, msg: Any, now_s: float) -> None:
         cmd = int(msg.command)
@@ -419,7 +447,7 @@ class MavlinkEndpoint:
 
     def _on_set_mode(self, msg: Any, now_s: float) -> None:
         if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            result = self.ap.set_mode(int(msg.custom_mode))
+            result = self.ap.set_custom_mode(int(msg.custom_mode))
         else:
             result = DENIED
         self._ack(mavlink.MAVLINK_MSG_ID_SET_MODE, result, msg)
@@ -433,7 +461,7 @@ class MavlinkEndpoint:
 
     def _on_request_data_stream(self, msg: Any, now_s: float) -> None:
         ids = DATA_STREAMS.get(int(msg.req_stream_id))
-        if ids is None:
+        if ids is None or self.px4:  # PX4 has no handler for it (SET_MESSAGE_INTERVAL works)
             return
         rate = float(msg.req_message_rate)
         for m in ids:
@@ -562,7 +590,7 @@ class MavlinkEndpoint:
         self.flush()
 
     def _send_due(self, now_s: float) -> None:
-        if self._beat_mode is not None and self.ap.mode != self._beat_mode:
+        if self._beat_mode is not None and self.ap.mode != self._beat_mode and not self.px4:
             # ArduPlane sends a HEARTBEAT on every link as soon as its mode changes
             # (Plane::set_mode), whoever changed it; the 1 Hz schedule goes on.
             self._send_stream(HEARTBEAT, now_s)
@@ -616,6 +644,8 @@ class MavlinkEndpoint:
         """The HEARTBEAT this aircraft sends now."""
         ap = self.ap
         base = mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | _MODE_BASE.get(ap.mode, 0)
+        if self.px4 and ap.mode != MANUAL:  # PX4 flags its auto modes and OFFBOARD alike
+            base |= mavlink.MAV_MODE_FLAG_AUTO_ENABLED
         if ap.armed:
             base |= mavlink.MAV_MODE_FLAG_SAFETY_ARMED
         status = mavlink.MAV_STATE_ACTIVE if ap.armed else mavlink.MAV_STATE_STANDBY
@@ -623,9 +653,9 @@ class MavlinkEndpoint:
             status = mavlink.MAV_STATE_EMERGENCY
         return self.mav.heartbeat_encode(
             mavlink.MAV_TYPE_FIXED_WING,
-            mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
+            mavlink.MAV_AUTOPILOT_PX4 if self.px4 else mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA,
             base,
-            ap.mode,
+            ap.custom_mode,
             status,
         )
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from flight_sim.autopilot import LOITER, MODE_NAMES, Autopilot
+from flight_sim.autopilot import LOITER, Autopilot, PX4Autopilot
 from flight_sim.errors import ConfigError
 from flight_sim.mavlink_endpoint import Address, MavlinkEndpoint
 from flight_sim.rings import RingStart
@@ -55,6 +55,9 @@ class RunnerConfig:
     armed: bool = True
     gcs_base_port: int | None = None
     gcs_stream_rate_hz: float | None = None
+    #: The autopilot imitated: "ardupilot" (ArduPlane, the default) or "px4" (PX4's modes,
+    #: OFFBOARD and its failsafes: :class:`~flight_sim.autopilot.PX4Autopilot`).
+    autopilot: str = "ardupilot"
 
 
 class SwarmRunner:
@@ -73,8 +76,11 @@ class SwarmRunner:
     def __init__(self, sim: FlightSim, config: RunnerConfig) -> None:
         self.sim = sim
         self.config = config
+        kinds = {"ardupilot": Autopilot, "px4": PX4Autopilot}
+        if config.autopilot not in kinds:
+            raise ConfigError(f"unknown autopilot {config.autopilot!r}; expected {sorted(kinds)}")
         self.autopilots = [
-            Autopilot(sim, i, system_id=i + 1, armed=config.armed, mode=LOITER)
+            kinds[config.autopilot](sim, i, system_id=i + 1, armed=config.armed, mode=LOITER)
             for i in range(sim.n_aircraft)
         ]
         self.endpoints: list[MavlinkEndpoint] = []
@@ -231,7 +237,7 @@ class SwarmRunner:
             if self.sim.crashed[i]:
                 arm = " CRASHED"
             parts.append(
-                f"{ap.system_id}:{MODE_NAMES.get(ap.mode, ap.mode)}{arm} "
+                f"{ap.system_id}:{ap.mode_name}{arm} "
                 f"{st.airspeed_mps[i]:.1f}m/s {st.pos_enu_m[i, 2]:.0f}m"
             )
         ignored = self.ignored()
