@@ -53,7 +53,9 @@ def test_kernel_equals_reference_after_one_second(name):
 
 
 def test_every_thesis_scenario_is_covered():
-    assert len(SCENARIOS) == 8
+    from swarm_guidance.report import THESIS_RUNS
+
+    assert sorted(SCENARIOS) == sorted(THESIS_RUNS)
 
 
 def _compact_3d(n_agents: int, r_sen: float, scheme: str = "none", **sat) -> Scenario:
