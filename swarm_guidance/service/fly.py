@@ -15,6 +15,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -32,8 +33,40 @@ from swarm_guidance.service.service import (
 from swarm_guidance.service.setpoints import VehicleLimits
 from swarm_guidance.simulate import Trajectory
 
+if TYPE_CHECKING:
+    from flight_sim.control import Gains
+    from flight_sim.rings import RingStart
+
 #: ArduPilot's SITL home (CMAC, Canberra): lat, lon, alt AMSL.
 DEFAULT_HOME = (-35.363261, 149.165230, 584.0)
+
+
+#: FlyOptions.start values.
+START_KINDS = ("circling", "tangent")
+#: The loiter radius of a "tangent" start: straight flight for the few seconds of a take-over.
+START_STRAIGHT_RADIUS_M = 1.0e5
+
+
+def aircraft_start(kind: str, pos_enu_m: np.ndarray, tangent_enu: np.ndarray,
+                   speed_mps: np.ndarray) -> RingStart:  # fmt: skip
+    """Where and how the aircraft wait to be taken: ``pos_enu_m``, ``tangent_enu`` ``(n, 3)``,
+    ``speed_mps`` ``(n,)``. "circling": on their rings about the ENU origin; "tangent": along
+    their tangent, each loitering about a centre ``START_STRAIGHT_RADIUS_M`` to its left."""
+    from flight_sim.rings import RingStart, circling_start
+
+    if kind == "circling":
+        return circling_start(pos_enu_m, tangent_enu, speed_mps)
+    n = pos_enu_m.shape[0]
+    h = tangent_enu[:, :2] / np.maximum(np.hypot(tangent_enu[:, 0], tangent_enu[:, 1]),
+                                        1e-9)[:, None]  # fmt: skip
+    left = np.column_stack([-h[:, 1], h[:, 0]])
+    return RingStart(
+        pos_enu_m=np.asarray(pos_enu_m, dtype=np.float64).copy(),
+        course_rad=np.arctan2(h[:, 0], h[:, 1]),
+        airspeed_mps=np.broadcast_to(np.asarray(speed_mps, dtype=np.float64), (n,)).copy(),
+        center_en_m=pos_enu_m[:, :2] + START_STRAIGHT_RADIUS_M * left,
+        direction=np.full(n, -1.0),  # the centre on the left: counter-clockwise
+    )
 
 
 @dataclass(frozen=True)
@@ -77,6 +110,17 @@ class FlyOptions:
     pitch_channel: bool = True
     #: The uplink's capacity for the whole swarm, bytes/s (None: unlimited, as UDP).
     uplink_bytes_per_s: float | None = None
+    #: How the aircraft wait for the service (ablations, docs/flown-gap.md): "circling" each
+    #: loiters about the scenario's centre on its own ring (the thesis start); "tangent" each
+    #: flies straight along its scenario tangent (a loiter of START_STRAIGHT_RADIUS_M), as a
+    #: kinematic agent starts.
+    start: str = "circling"
+    #: The aircraft's low-level controller gains (None: the aircraft type's own).
+    sim_gains: Gains | None = None
+
+    def __post_init__(self) -> None:
+        if self.start not in START_KINDS:
+            raise ValueError(f"start must be one of {START_KINDS}, got {self.start!r}")
 
 
 @dataclass
@@ -117,12 +161,11 @@ class ClosedLoop:
     """
 
     def __init__(self, sc: Scenario, opts: FlyOptions, out: Path | None = None):
-        from flight_sim.rings import circling_start
         from flight_sim.runner import RunnerConfig, SwarmRunner
         from flight_sim.sim import FlightSim
 
         n = sc.n_agents
-        self.sim = FlightSim(n, home=opts.home, aircraft=opts.aircraft)
+        self.sim = FlightSim(n, home=opts.home, aircraft=opts.aircraft, gains=opts.sim_gains)
         sc = flyable(sc, opts.limits, self.sim.gains.cruise_mps)
         self.sc, self.opts = sc, opts
         # telemetry at flight-sim's default rate; the service asks for position faster
@@ -132,7 +175,7 @@ class ClosedLoop:
             rc = replace(rc, stream_rate_hz=opts.sim_stream_rate_hz)
         self.runner = SwarmRunner(self.sim, rc)
         pos = sc.initial.R + np.array([0.0, 0.0, opts.altitude_offset_m])
-        self.runner.start_on_rings(circling_start(pos, sc.initial.T, sc.initial.u))
+        self.runner.start_on_rings(aircraft_start(opts.start, pos, sc.initial.T, sc.initial.u))
         waypoints = sc.waypoints_m + np.array([0.0, 0.0, opts.altitude_offset_m])
         if sc.model == "2d":
             waypoints[:, 2] = pos[0, 2]

@@ -1,0 +1,1 @@
+"""Studies of flown swarms (scripts; see docs/flown-gap.md)."""
