@@ -85,12 +85,13 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--base-port", type=int, default=15760, help="with --flown: UDP port")
     r.set_defaults(func=_reproduce)
 
-    from swarm_guidance import sitl, sweep
+    from swarm_guidance import scale, sitl, sweep
     from swarm_guidance.service import cli as service_cli
 
     service_cli.register(sub)
     sweep.register(sub)
     sitl.register(sub)
+    scale.register(sub)
     try:
         from mission import cli as mission_cli
     except ImportError:  # the mission CLI is optional at import time

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import tomllib
+import warnings
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -175,6 +176,7 @@ def scenario_from_dict(data: dict[str, Any], source: Path | None = None) -> Scen
                                   extensions=extensions)  # fmt: skip
     except ParameterError as e:
         raise ctx.err("extensions" if "extensions" in str(e) else "model", str(e)) from e
+    _check_apf(ctx, agent, gains)
 
     has_initial = "initial" in data
     has_agents = "agents" in data
@@ -203,6 +205,21 @@ def scenario_from_dict(data: dict[str, Any], source: Path | None = None) -> Scen
         initial=initial, informed=informed, waypoints_m=waypoints, switch_radius_m=switch_radius,
         neighbour_method=method, description=desc, origin=origin, source=source,
     )  # fmt: skip
+
+
+def _check_apf(ctx: _Ctx, agent: AgentParams, gains: Gains) -> None:
+    """Warn on an APF whose b = a exp((r_sep - r0)^2 / c) is out of proportion, refuse one
+    that dwarfs every other term (:func:`swarm_guidance.scale.apf_check`)."""
+    from swarm_guidance.scale import ApfWarning, apf_check
+
+    found = apf_check(agent.separation, agent.wingspan, gains.apf_c)
+    if found is None:
+        return
+    level, msg = found
+    if level == "refuse":
+        raise ctx.err("gains.apf_c", msg)
+    where = ": ".join(p for p in (ctx.path, "gains.apf_c") if p)
+    warnings.warn(ApfWarning(f"{where}: {msg}"), stacklevel=4)
 
 
 def _dataclass_table(ctx: _Ctx, data: dict[str, Any], key: str, cls: type) -> Any:
