@@ -54,9 +54,12 @@ def swarm(n: int = 1, key: bytes | None = None, **config: Any) -> Iterator[Swarm
 class Client:
     """A ground station on ``udpout:127.0.0.1:PORT`` that lets the runner advance in lock-step."""
 
-    def __init__(self, runner: SwarmRunner, index: int = 0, key: bytes | None = None) -> None:
+    def __init__(
+        self, runner: SwarmRunner, index: int = 0, key: bytes | None = None, gcs: bool = False
+    ) -> None:
         self.runner = runner
-        port = runner.endpoints[index].address[1]
+        # the aircraft's first link, or with ``gcs`` its ground-station link
+        port = (runner.gcs_endpoints if gcs else runner.endpoints)[index].address[1]
         self.conn = mavutil.mavlink_connection(
             f"udpout:127.0.0.1:{port}", source_system=255, source_component=190
         )

@@ -70,18 +70,7 @@ class GcsClient(Client):
     """The lock-step client of ``mavclient``, on aircraft ``index``'s ground-station link."""
 
     def __init__(self, runner: SwarmRunner, index: int = 0, key: bytes | None = None) -> None:
-        self.runner = runner
-        port = runner.gcs_endpoints[index].address[1]
-        self.conn = mavutil.mavlink_connection(
-            f"udpout:127.0.0.1:{port}", source_system=255, source_component=190
-        )
-        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
-        if key is not None:
-            self.conn.setup_signing(key, sign_outgoing=True)
-        self.target = index + 1
-        self.inbox: list[Any] = []
-        self.conn.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        self.advance(0.1)
+        super().__init__(runner, index, key, gcs=True)
 
 
 def acks(msgs: list[Any], command: int) -> list[Any]:
