@@ -87,8 +87,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     from swarm_guidance import scale, sitl, sweep
     from swarm_guidance.service import cli as service_cli
+    from swarm_guidance.view import cli as view_cli
 
     service_cli.register(sub)
+    view_cli.register(sub)
     sweep.register(sub)
     sitl.register(sub)
     scale.register(sub)

@@ -235,4 +235,6 @@ def summary(
         "n_agents": int(traj.R.shape[1]),
         "duration": float(traj.t[-1]),
         "model": params.model,
+        "sensing_range_m": float(params.agent.sensing_range),  # the view draws the graph
+        "separation_m": float(params.agent.separation),
     }

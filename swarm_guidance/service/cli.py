@@ -115,13 +115,33 @@ def _fly(args: argparse.Namespace) -> int:
     out = Path(args.out)
     flown_dir = out / "flown" if args.compare else out
     last = [time.monotonic()]
+    view: list[Any] = []  # the live view, started on the first tick (it needs the loop)
+    pace: list[float] = []  # wall and simulated time at the first tick (--real-time)
 
     def on_tick(loop: Any, rec: Any) -> None:
+        if args.view is not None and not view:
+            from swarm_guidance.view.server import start_live
+
+            view.append(start_live(args.view, loop.config, name=f"fly {sc.name}",
+                                   events=loop.service.control.events,
+                                   started_s=loop.service.started_s))  # fmt: skip
+        if rec is not None and view:
+            view[0].publish(rec)
+        if args.real_time:
+            if not pace:
+                pace.extend((time.monotonic(), loop.sim.time_s))
+            ahead = (loop.sim.time_s - pace[1]) - (time.monotonic() - pace[0])
+            if ahead > 0:
+                time.sleep(ahead)
         if rec is not None and not args.quiet and time.monotonic() - last[0] >= 1.0:
             last[0] = time.monotonic()
             print(status_table(rec), flush=True)
 
-    run = fly(sc, opts, flown_dir, on_tick=on_tick)
+    try:
+        run = fly(sc, opts, flown_dir, on_tick=on_tick)
+    finally:
+        for v in view:
+            v.close()
     summ = _write_flown(run, flown_dir, figures=not args.no_figures)
     print(f"{sc.name}: {sc.n_agents} JSBSim aircraft ({args.aircraft}) flew {run.sim_s:.1f} s in "
           f"{run.wall_s:.1f} s wall (real-time factor {run.real_time_factor:.1f}x); service "
@@ -214,7 +234,8 @@ def run_summary(service: Any, recorder: Any, links: Any) -> list[str]:
 def _rejoin(args: argparse.Namespace) -> Any:
     from swarm_guidance.service.rejoin import RejoinConfig
 
-    return RejoinConfig(enabled=not args.no_rejoin, after_s=args.rejoin_after)
+    hold = None if args.no_hold else args.hold_at
+    return RejoinConfig(enabled=not args.no_rejoin, after_s=args.rejoin_after, hold_at=hold)
 
 
 def _flight_options(p: argparse.ArgumentParser) -> None:
@@ -303,6 +324,7 @@ def _serve(args: argparse.Namespace) -> int:
     links = MavLinks(args.connect, source_system=args.source_system, source_component=191,
                      signing_key=key, tlog=tlog)  # fmt: skip
     events_f = open(out / "events.jsonl", "w") if out is not None else None  # noqa: SIM115
+    view: Any = None
     try:
         if waypoints is None:
             waypoints, origin_t = _mission_from_vehicle(links, args.mission_from_vehicle)
@@ -332,6 +354,11 @@ def _serve(args: argparse.Namespace) -> int:
             clock, sleep = time.monotonic, time.sleep
             service = GuidanceService(config, links, adapter, clock=time.monotonic)
         recorder = FlightRecorder(config.informed, waypoints)
+        if args.view is not None:
+            from swarm_guidance.view.server import start_live
+
+            view = start_live(args.view, config, name="serve", events=service.control.events,
+                              started_s=service.started_s)  # fmt: skip
         stop = [False]
 
         def on_signal(signum: int, frame: FrameType | None) -> None:
@@ -370,6 +397,8 @@ def _serve(args: argparse.Namespace) -> int:
             rec = service.tick()
             if rec is not None:
                 recorder.add(rec)
+                if view is not None:
+                    view.publish(rec)  # a reference into a one-slot box: see view/server.py
             report_events()
             now = time.monotonic()
             if now >= next_status and not args.quiet:
@@ -411,6 +440,8 @@ def _serve(args: argparse.Namespace) -> int:
             summ["service_counters"] = service.counters.__dict__
             (out / "criteria.json").write_text(json.dumps(summ, indent=2) + "\n")
     finally:
+        if view is not None:
+            view.close()
         links.close()
         if events_f is not None:
             events_f.close()
@@ -560,6 +591,9 @@ def register(sub: Any) -> None:
     s.add_argument("--out", help="folder for service.tlog, trajectory.npz, criteria.json")
     s.add_argument("--duration", type=float, help="stop after this many seconds")
     s.add_argument("--quiet", action="store_true")
+    s.add_argument("--view", metavar="[HOST:]PORT",
+                   help="serve the operator's page (plan view, charts, vehicle table; "
+                        "read-only) on HOST:PORT, 127.0.0.1 unless a host is given")
     _limit_options(s)
     _flight_options(s)
     s.set_defaults(func=_serve)
@@ -580,6 +614,10 @@ def register(sub: Any) -> None:
                    help="also run the kinematic simulation and write the comparison")  # fmt: skip
     f.add_argument("--no-figures", action="store_true")
     f.add_argument("--quiet", action="store_true")
+    f.add_argument("--view", metavar="[HOST:]PORT",
+                   help="serve the operator's page on HOST:PORT (127.0.0.1 unless given)")
+    f.add_argument("--real-time", action="store_true",
+                   help="fly no faster than the wall clock (to watch the view)")
     _limit_options(f)
     _flight_options(f)
     f.set_defaults(func=_fly)
