@@ -1,7 +1,7 @@
 """`python -m bench` (`make bench`): the issue-6 benchmark suite; writes bench/RESULTS.md.
 
 Options: ``--quick`` runs every case on short durations (a smoke test, not the targets);
-``--only NAME[,NAME]`` picks cases (thesis, 1000, 10000, service); ``--out PATH`` the report.
+``--only NAME[,NAME]`` picks cases (thesis, 1000, 10000, service, view); ``--out PATH`` the report.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from pathlib import Path
 
 from bench import suite
 
-CASES = ("thesis", "1000", "10000", "service")
+CASES = ("thesis", "1000", "10000", "service", "view")
 
 
 def _fmt(x: float | None, unit: str = "", digits: int = 3) -> str:
@@ -124,6 +124,12 @@ def main(argv: list[str] | None = None) -> int:
     if "service" in only:
         for n in (45, 250, 1000):
             done(suite.case_service(n, seconds=1.0 if q else 3.0))
+    if "view" in only:
+        r = suite.case_view(segment_s=1.0 if q else 3.0, segments=4 if q else 6)
+        done(r)
+        print(f"    tick with the view on / off: {r.extra['ratio_median']:.3f} (median), "
+              f"{r.extra['ratio_p99']:.3f} (p99); {r.extra['frames_per_s_received']} frames/s "
+              "received", flush=True)  # fmt: skip
     total = time.perf_counter() - t_start
     out = Path(args.out)
     out.write_text(_report(results, warm, total, q), encoding="utf-8")

@@ -325,3 +325,95 @@ def machine() -> dict[str, str]:
             f"{x:.2f}" for x in os.getloadavg()
         ),
     }
+
+
+def _sse_reader(url: str, counts: list[float], stop: Any) -> None:
+    """Read the view's event stream as a page would, noting when each frame arrives."""
+    import urllib.request
+
+    with urllib.request.urlopen(url, timeout=10) as r:
+        for line in r:
+            if stop.is_set():
+                return
+            if line.startswith(b"data: "):
+                counts.append(time.perf_counter())
+
+
+def case_view(n_agents: int = 45, segment_s: float = 2.0, segments: int = 4) -> Result:
+    """The service's tick with the operator's view off and on (issue 11): the thesis's 45
+    vehicles as MAVLink telemetry at 20 Hz, paced on the wall clock as `serve` runs, in
+    alternating segments of ``segment_s``; with the view on, its feed thread makes frames and
+    a reader takes the event stream as a page would. The tick is the telemetry handled, the
+    tick computed and its record published (GuidanceService.tick + ViewServer.publish)."""
+    import threading
+
+    from swarm_guidance.view.server import LiveFeed, ViewServer, live_meta
+
+    seconds = segment_s * segments
+    sc, states = _service_run(n_agents, seconds)
+    ids = list(range(1, sc.n_agents + 1))
+    replay = TelemetryReplay(ids, ORIGIN)
+    config = ServiceConfig(
+        params=sc.params, waypoints_m=sc.waypoints_m, origin=ORIGIN, vehicles=tuple(ids),
+        informed=frozenset(int(k) + 1 for k in np.flatnonzero(sc.informed)),
+        rate_hz=SERVICE_RATE_HZ,
+    )  # fmt: skip
+    links = MavLinks(["udpin:127.0.0.1:0"])
+    clock = [0.0]
+    service = GuidanceService(config, links, make_adapter("ardupilot", "tecs"), lambda: clock[0])
+    feed = LiveFeed(live_meta(config, "bench"), config.informed, sc.params.agent.sensing_range)
+    view = ViewServer(feed=feed)
+    stop = threading.Event()
+    arrivals: list[float] = []
+    reader = threading.Thread(target=_sse_reader, args=(view.url + "events", arrivals, stop),
+                              daemon=True)  # fmt: skip
+    reader.start()
+    per = round(segment_s * SERVICE_RATE_HZ)
+    on_t: list[float] = []
+    off_t: list[float] = []
+    on_c: list[float] = []
+    off_c: list[float] = []
+    on_wall = 0.0
+    try:
+        period = 1.0 / SERVICE_RATE_HZ
+        next_tick = time.perf_counter()
+        for k, st in enumerate(states[: per * segments]):
+            on = (k // per) % 2 == 1
+            clock[0] = k / SERVICE_RATE_HZ
+            msgs = replay.messages(st, clock[0])
+            t0 = time.perf_counter()
+            for m in msgs:
+                service.handle(m, clock[0])
+            rec = service.tick()
+            if on and rec is not None:
+                view.publish(rec)
+            dt = time.perf_counter() - t0
+            if k % per >= 2 and rec is not None:  # a segment's first ticks settle
+                (on_t if on else off_t).append(dt)
+                (on_c if on else off_c).append(rec.compute_s)
+            if on:
+                on_wall += period
+            next_tick += period
+            time.sleep(max(0.0, next_tick - time.perf_counter()))
+    finally:
+        stop.set()
+        view.close()
+        links.close()
+    on_a, off_a = np.array(on_t), np.array(off_t)
+    med_on, med_off = float(np.median(on_a)), float(np.median(off_a))
+    r = Result(f"service tick, view on / off, {n_agents}", n_agents, None, med_on, med_off,
+               "the same ticks with the view off", "view on <= 1.2x view off (median)")
+    ratio = med_on / med_off
+    r.met = ratio <= 1.2
+    r.extra["ratio_median"] = round(ratio, 3)
+    r.extra["ratio_p99"] = round(float(np.percentile(on_a, 99) / np.percentile(off_a, 99)), 3)
+    r.extra["tick_on_median_ms"] = round(med_on * 1e3, 3)
+    r.extra["tick_off_median_ms"] = round(med_off * 1e3, 3)
+    r.extra["tick_on_p99_ms"] = round(float(np.percentile(on_a, 99)) * 1e3, 3)
+    r.extra["tick_off_p99_ms"] = round(float(np.percentile(off_a, 99)) * 1e3, 3)
+    r.extra["compute_ratio_median"] = round(float(np.median(on_c) / np.median(off_c)), 3)
+    r.extra["frames_per_s_received"] = round(len(arrivals) / on_wall, 2) if on_wall else 0.0
+    r.extra["frame_build_median_ms"] = round(float(np.median(feed.build_s)) * 1e3, 3)
+    r.extra["measured"] = (f"{len(on_t)} ticks on, {len(off_t)} off, at {SERVICE_RATE_HZ:g} Hz "
+                           "on the wall clock")  # fmt: skip
+    return r
