@@ -6,7 +6,7 @@ its setpoints. The MAVLink endpoint (:mod:`flight_sim.mavlink_endpoint`) decodes
 calls it; tests may call it directly.
 
 Behaviour imitated (ArduPlane ``GCS_MAVLink_Plane.cpp``, ``mode_guided.cpp``; see the
-project's ``flight.md``):
+project's ``docs/design/flight.md`` §4, §10):
 
 - modes MANUAL 0, CIRCLE 1, AUTO 10, RTL 11, LOITER 12, GUIDED 15 (ArduPlane's numbers);
 - GUIDED loiters about the guided point (the position where GUIDED was entered, moved by
@@ -740,7 +740,7 @@ PX4_IGNORE_THRUST, PX4_IGNORE_ATTITUDE = 64, 128
 
 class PX4Autopilot(Autopilot):
     """The PX4 personality (observed on PX4 SIH's fixed-wing plane, PX4 main 2026-03; see the
-    project's ``flight.md``):
+    project's ``docs/design/flight.md`` §4, §10):
 
     - HEARTBEAT.custom_mode is PX4's (main << 16 | sub << 24); DO_SET_MODE takes param2 main,
       param3 sub; SET_MODE the encoded custom mode. MANUAL, AUTO.LOITER, AUTO.MISSION,

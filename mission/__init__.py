@@ -4,7 +4,7 @@
 - Model: `Mission`, `MissionItem`, `GeoPoint`, `Frame`, `Command`.
 - Frames: `geodetic_to_local` / `local_to_geodetic` (ENU about a geodetic origin, pymap3d).
 - The swarm's waypoints: `load_local_waypoints` -> `LocalWaypoints` (ENU, metres).
-- Sequencing: `advance_waypoint` (controller spec §8).
+- Sequencing: `advance_waypoint` (docs/design/law.md §8).
 - Protocol: `mission.protocol` (upload / download over pymavlink, and a vehicle side); it is
   not imported here, so importing `mission` does not import pymavlink.
 """

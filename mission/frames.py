@@ -1,4 +1,4 @@
-"""Geodetic <-> local ENU conversion about a geodetic origin (flight spec, "Frames").
+"""Geodetic <-> local ENU conversion about a geodetic origin (docs/design/flight.md §1).
 
 The controller's frame is ENU: x east, y north, z up, metres, with its origin at a geodetic
 point (latitude, longitude in degrees on WGS84, altitude in metres). Altitudes here are the

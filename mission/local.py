@@ -1,6 +1,6 @@
 """The swarm's waypoint sequence in the controller's local ENU frame, and back.
 
-The swarm flies the mission's NAV_WAYPOINT items in order (controller spec §8); other items
+The swarm flies the mission's NAV_WAYPOINT items in order (docs/design/law.md §8); other items
 (loiter, speed changes, ...) are kept in the mission but are not part of the sequence.
 Altitudes: frames GLOBAL / GLOBAL_INT are AMSL, GLOBAL_RELATIVE_ALT(_INT) are above the home
 position; the ENU z is then taken about the origin's altitude. Terrain-relative frames need a

@@ -1,4 +1,4 @@
-"""Waypoint sequencing shared by the simulator and the guidance service (controller spec §8).
+"""Waypoint sequencing shared by the simulator and the guidance service (docs/design/law.md §8).
 
 The swarm switches to the next waypoint when the informed agent closest to the current one
 is within the switch radius of it. After the last waypoint the index stays on it, so the

@@ -1,4 +1,4 @@
-"""The thesis reference missions (controller spec §8) as .plan files.
+"""The thesis reference missions (docs/design/law.md §8) as .plan files.
 
 Waypoints are ENU metres about the home position. Home is the Canberra Model Aircraft Club
 field (CMAC), -35.363261 deg, 149.165230 deg, 584 m AMSL: a real model-aircraft field and the
@@ -9,7 +9,7 @@ would keep a 2D swarm from ever reaching a waypoint. The 2D plan is for the plan
 3D plans are the ones to fly with aircraft.
 
 Each waypoint is stored as latitude, longitude and altitude above home (frame
-GLOBAL_RELATIVE_ALT), computed so that `load_local_waypoints` returns the spec's ENU
+GLOBAL_RELATIVE_ALT), computed so that `load_local_waypoints` returns the reference runs' ENU
 coordinates to well under 1 mm. The ENU z of a point at constant height drops with distance
 by the Earth's curvature, so the stored altitudes are a few centimetres above the nominal ones.
 

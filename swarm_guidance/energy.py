@@ -1,4 +1,4 @@
-"""The energy (Lyapunov) function V = K + J_H + J_F + J_T of the swarm (controller spec §4)."""
+"""The energy (Lyapunov) function V = K + J_H + J_F + J_T of the swarm (docs/design/law.md §4)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Initial swarm configurations (controller spec §8): agents airborne on concentric rings."""
+"""Initial swarm configurations (docs/design/law.md §8): agents airborne on concentric rings."""
 
 from __future__ import annotations
 

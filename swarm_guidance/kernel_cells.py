@@ -1,4 +1,4 @@
-"""Compiled neighbour search: cell lists and half neighbour lists (controller spec §2).
+"""Compiled neighbour search: cell lists and half neighbour lists (docs/design/law.md §2).
 
 Agents are binned into cubic cells of side slightly above the search radius, so every pair
 within the radius lies in the same or in adjacent cells. Cells are kept sparse: each agent gets

@@ -1,7 +1,7 @@
 """Branch-free elementary functions for the compiled kernel.
 
 The pair loop of the kernel evaluates g(r) = a - b exp(-(r - r0)^2 / c) for every neighbour pair
-(controller spec §4). A call to the C library's ``exp`` cannot be vectorised by LLVM (numba
+(docs/design/law.md §4). A call to the C library's ``exp`` cannot be vectorised by LLVM (numba
 ships no vector math library that works with the PyPI llvmlite), and branching around it
 mispredicts about half the time. :func:`exp_neg` is written in plain arithmetic so that a loop
 over a buffer of pairs compiles to SIMD code.

@@ -1,4 +1,4 @@
-"""Agent kinematic models (controller spec §1).
+"""Agent kinematic models (docs/design/law.md §1).
 
 Both models share one right-hand side over the 3D Bishop frame:
 

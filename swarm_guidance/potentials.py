@@ -1,4 +1,4 @@
-"""Artificial potentials (controller spec §3, §4).
+"""Artificial potentials (docs/design/law.md §3, §4).
 
 g(r) = a r - b r exp(-(r - r0)^2 / c) is the derivative of the agent-to-agent potential J(r);
 h(r) = r that of the target potential r^2 / 2. b is fixed by g(r_sep) = 0 (see params.apf_b).
@@ -26,7 +26,8 @@ def g(r: ArrayLike, a: float, b: float, c: float, r0: float) -> NDArray[np.float
 
 
 def J(r: ArrayLike, a: float, b: float, c: float, r0: float) -> NDArray[np.float64]:
-    """Antiderivative of g (spec §4): a r^2/2 - b [-(c/2) e^{-(r-r0)^2/c} + r0 sqrt(pi c)/2 erf]."""
+    """Antiderivative of g (law.md §4):
+    a r^2/2 - b [-(c/2) e^{-(r-r0)^2/c} + r0 sqrt(pi c)/2 erf((r - r0) / sqrt(c))]."""
     r = np.asarray(r, dtype=float)
     s = math.sqrt(c)
     inner = -(c / 2.0) * np.exp(-((r - r0) ** 2) / c) + r0 * (math.sqrt(math.pi * c) / 2.0) * erf(

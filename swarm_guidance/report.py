@@ -13,7 +13,7 @@ from swarm_guidance.evaluation import Criterion, evaluate, summary
 from swarm_guidance.runner import RunResult, run, without_saturation, write
 from swarm_guidance.scenario import Scenario, load_scenario
 
-#: The reference runs in report order (controller spec §8).
+#: The reference runs in report order (docs/design/law.md §8).
 THESIS_RUNS = (
     "2d-run1", "2d-run2", "2d-run3", "2d-run2-as-printed", "2d-run3-as-printed", "3d-run1",
     "3d-run2", "sat-post", "sat-pre", "sat-progressive",

@@ -29,7 +29,7 @@ def choose_engine(sc: Scenario, engine: str = "auto") -> str:
     """``kernel`` (compiled, fast) or ``reference`` (the readable numpy law).
 
     ``auto`` takes the kernel unless the scenario asks for what only the reference has: the
-    spec §10 extensions, or the dense law kept as a baseline.
+    docs/design/law.md §10 extensions, or the dense law kept as a baseline.
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")

@@ -1,4 +1,4 @@
-"""Control saturation schemes (controller spec §5).
+"""Control saturation schemes (docs/design/law.md §5).
 
 Each scheme maps the four terms of one control, ``terms`` (n_agents, 4) in the order of
 :data:`swarm_guidance.params.TERMS`, and a limit U > 0 to the saturated control (n_agents,).

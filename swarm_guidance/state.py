@@ -1,4 +1,4 @@
-"""Dynamic state of a swarm: positions, Bishop frames and speeds (controller spec §1)."""
+"""Dynamic state of a swarm: positions, Bishop frames and speeds (docs/design/law.md §1)."""
 
 from __future__ import annotations
 
@@ -56,7 +56,7 @@ def frame_from_heading(
 
 
 def orthonormalise(T: Array, N: Array) -> tuple[Array, Array, Array]:
-    """Gram-Schmidt on T, then N, then B = T x N (spec §1). Shapes (n, 3)."""
+    """Gram-Schmidt on T, then N, then B = T x N (law.md §1). Shapes (n, 3)."""
     T = T / np.linalg.norm(T, axis=1, keepdims=True)
     N = N - np.einsum("ij,ij->i", N, T)[:, None] * T
     N = N / np.linalg.norm(N, axis=1, keepdims=True)

@@ -695,7 +695,7 @@ def write_report(sweep: Sweep, rows: list[dict[str, Any]], out: Path, figures: b
     legend = ", ".join(c.split("_", 1)[0] + " = " + c.split("_", 1)[1].replace("_", " ")
                        for c in crit)  # fmt: skip
     if legend:
-        lines += [f"Criteria: {legend} (controller spec §6).", ""]
+        lines += [f"Criteria: {legend} (docs/design/law.md §6).", ""]
     path_md = out / REPORT_FILE
     path_md.write_text("\n".join(lines), encoding="utf-8")
     return path_md

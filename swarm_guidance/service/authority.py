@@ -1,12 +1,12 @@
 """Who commands each vehicle: the pilot's authority over the guidance service.
 
-The rule (flight spec, "ArduPlane as it behaved under the guidance service"): the pilot has the
-last word. The service takes a vehicle once, when it is fit to be taken, and says why it does
-not take one. After that, any mode change it did not ask for (a ground station, a failsafe, a
-reboot) ends its control of that vehicle for the rest of the run; only the user can ask for it
-back. At the end it releases only the vehicles still in the mode it set, confirms each release
-by COMMAND_ACK and HEARTBEAT with bounded retries, and reports what it could not confirm. A
-service that never took a vehicle never changes its mode.
+The rule (docs/design/flight.md §5; §10 for what ArduPlane did under the service): the pilot
+has the last word. The service takes a vehicle once, when it is fit to be taken, and says why
+it does not take one. After that, any mode change it did not ask for (a ground station, a
+failsafe, a reboot) ends its control of that vehicle for the rest of the run; only the user can
+ask for it back. At the end it releases only the vehicles still in the mode it set, confirms
+each release by COMMAND_ACK and HEARTBEAT with bounded retries, and reports what it could not
+confirm. A service that never took a vehicle never changes its mode.
 
 :class:`ControlLedger` is that rule as plain logic: no MAVLink types, no clock of its own (every
 call takes ``now``). The service feeds it heartbeats, command ACKs and status texts and asks it,

@@ -1,4 +1,4 @@
-"""Bishop frames from telemetry (flight spec, "Frames and state from telemetry").
+"""Bishop frames from telemetry (docs/design/flight.md §1).
 
 Telemetry gives position and ground velocity, so T (the unit velocity) is observed but N and B
 are not: they are carried by parallel transport, rotating the previous (T, N, B) by the smallest

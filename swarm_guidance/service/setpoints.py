@@ -1,4 +1,4 @@
-"""From the controller's (a, r, q) to what an autopilot takes (flight spec, "From (a, r, q)").
+"""From the controller's (a, r, q) to what an autopilot takes (docs/design/flight.md §2).
 
 Work with world vectors in ENU:
 

@@ -1,4 +1,4 @@
-"""ArduPlane in GUIDED (flight spec, "ArduPlane, mode GUIDED").
+"""ArduPlane in GUIDED (docs/design/flight.md §4).
 
 SET_ATTITUDE_TARGET is read by ArduPlane with the body-rate ignore bits as axis selectors:
 type_mask 198 forces roll only, 196 roll + pitch, 132 roll + pitch + throttle; yaw (rudder) is

@@ -1,4 +1,4 @@
-"""PX4 fixed-wing in OFFBOARD (flight spec, "PX4, mode OFFBOARD").
+"""PX4 fixed-wing in OFFBOARD (docs/design/flight.md §4).
 
 Fixed-wing offboard takes SET_ATTITUDE_TARGET with a quaternion and thrust (body rates
 ignored, type_mask 7). PX4 needs the setpoint stream (>= 2 Hz) running before it accepts the

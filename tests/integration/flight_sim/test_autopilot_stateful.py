@@ -1,9 +1,9 @@
 """Stateful property test of the autopilot's GUIDED rules on a real JSBSim aircraft.
 
 Random sequences of mode changes, SET_ATTITUDE_TARGET, GUIDED_CHANGE_* commands and the
-passing of time, checked after every step against the rules of flight.md: overrides exist only
-in GUIDED, each lasts 3 s after its last message, a mode change clears everything, and without
-overrides GUIDED loiters about the guided point.
+passing of time, checked after every step against the rules of docs/design/flight.md §4:
+overrides exist only in GUIDED, each lasts 3 s after its last message, a mode change clears
+everything, and without overrides GUIDED loiters about the guided point.
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""flight_sim's PX4 personality over real UDP, against the PX4 facts of the flight spec (PX4
-SIH fixed-wing, PX4 main 2026-03): custom modes, OFFBOARD's pre-stream rule, attitude
+"""flight_sim's PX4 personality over real UDP, against the PX4 facts of docs/design/flight.md
+§10 (PX4 SIH fixed-wing, PX4 main 2026-03): custom modes, OFFBOARD's pre-stream rule, attitude
 setpoints only in OFFBOARD, the COM_OF_LOSS_T failsafe to AUTO.RTL, ACKs sent twice,
 REQUEST_DATA_STREAM ignored."""
 

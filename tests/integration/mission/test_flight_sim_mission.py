@@ -55,7 +55,7 @@ def test_thesis_mission_round_trip_through_flight_sim() -> None:
     for got, sent in zip(downloaded, items, strict=True):
         assert got.core_equal(wire_item(sent))
     # The autopilot took the mission: item 0 is home, then the two waypoints, which it
-    # places where the spec puts them (its own conversion, to a metre).
+    # places where the reference runs put them (its own conversion, to a metre).
     assert [item.command for item in autopilot_mission] == [16, 16, 16]
     for nav, want in zip(autopilot_mission[1:], WAYPOINTS_ENU_M[name], strict=True):
         assert nav.en_m == pytest.approx(want[:2], abs=1.0)

@@ -1,4 +1,4 @@
-"""2D runs 2-3 as the controller spec reads the thesis (§8-§9): the Table 4 initial λ2, the
+"""2D runs 2-3 as docs/design/law.md reads the thesis (§8-§9): the Table 4 initial λ2, the
 target gains one decimal place over, and cohesion on the statistics reading."""
 
 from __future__ import annotations

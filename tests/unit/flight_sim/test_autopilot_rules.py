@@ -18,7 +18,7 @@ from flight_sim.rings import circling_start
 @pytest.mark.parametrize(
     ("mask", "expected"),
     [
-        (198, (True, False, False, False)),  # roll only (flight.md)
+        (198, (True, False, False, False)),  # roll only (docs/design/flight.md §4)
         (196, (True, True, False, False)),  # roll + pitch
         (132, (True, True, False, True)),  # roll + pitch + throttle
         (0, (True, True, True, True)),  # everything, yaw as rudder: the pitfall

@@ -1,4 +1,4 @@
-"""Cell-list neighbour search against the direct O(n^2) search (controller spec §2)."""
+"""Cell-list neighbour search against the direct O(n^2) search (docs/design/law.md §2)."""
 
 from __future__ import annotations
 

@@ -23,7 +23,7 @@ def one(x):
 def test_level_turn_bank_matches_atan_ur_over_g():
     T, N, B = LEVEL_EAST
     bank, load = bank_and_load(one(0), one(0.2), one(0), T, N, B, one(20.0))
-    # spec check: u = 20 m/s, r = 0.2 rad/s -> 22.2 deg; r > 0 turns left (towards N)
+    # docs/design/flight.md §2: u = 20 m/s, r = 0.2 rad/s -> 22.2 deg; r > 0 turns left (towards N)
     assert math.degrees(bank[0]) == pytest.approx(-22.2, abs=0.05)
     assert bank[0] == pytest.approx(-math.atan(20 * 0.2 / G))
     assert load[0] == pytest.approx(math.hypot(1.0, 20 * 0.2 / G))

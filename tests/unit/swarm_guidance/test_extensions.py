@@ -1,4 +1,4 @@
-"""The optional remedies of controller spec §10: off by default, each doing what it says."""
+"""The optional remedies of docs/design/law.md §10: off by default, each doing what it says."""
 
 import numpy as np
 import pytest

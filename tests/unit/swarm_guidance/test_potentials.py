@@ -11,7 +11,7 @@ from swarm_guidance.potentials import J, g, pair_energy
 
 @pytest.mark.parametrize(("c", "expected"), [(50.0, 1303.9), (35.0, 20958.0), (40.0, 6589.0)])
 def test_b_matches_the_spec_check_values(c, expected):
-    # spec §3: a = 2, r0 = 2, r_sep = 20
+    # docs/design/law.md §3: a = 2, r0 = 2, r_sep = 20
     assert apf_b(2.0, c, 2.0, 20.0) == pytest.approx(expected, rel=5e-5)
 
 
