@@ -163,6 +163,12 @@ VARIANTS: tuple[Variant, ...] = (
     Variant("climb-1-no-rejoin", "remedy: climb and sink limits 1 m/s, rejoin off",
             {"limits": _limits(max_climb_mps=1.0, max_sink_mps=1.0),
              "rejoin": RejoinConfig(enabled=False)}, quick=False),
+    Variant("hold-0.8", "remedy: hold on, a follower whose nearest is past 0.8 r_sen turns "
+            "towards its neighbours", {"rejoin": RejoinConfig(hold_at=0.8)}),
+    Variant("hold-0.7", "remedy: hold on at 0.7 r_sen", {"rejoin": RejoinConfig(hold_at=0.7)},
+            quick=False),
+    Variant("hold-0.9", "remedy: hold on at 0.9 r_sen", {"rejoin": RejoinConfig(hold_at=0.9)},
+            quick=False),
 )  # fmt: skip
 BY_NAME = {v.name: v for v in VARIANTS}
 

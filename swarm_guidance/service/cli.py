@@ -245,6 +245,11 @@ def _flight_options(p: argparse.ArgumentParser) -> None:
                         "instead of steering back to where its neighbours were")
     p.add_argument("--rejoin-after", type=float, default=3.0, metavar="S",
                    help="seconds without a neighbour before a follower steers back (default 3)")
+    p.add_argument("--hold-at", type=float, default=0.8, metavar="F",
+                   help="a follower whose nearest neighbour is beyond F x the sensing range "
+                        "steers towards its neighbours before it loses them (default 0.8)")
+    p.add_argument("--no-hold", action="store_true",
+                   help="no holding on: a follower steers back only once alone")
     p.add_argument("--command-lead", type=float, default=0.0, metavar="S",
                    help="dead-reckon neighbours this far beyond the tick, to when the command "
                         "acts (default 0)")

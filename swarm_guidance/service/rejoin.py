@@ -8,12 +8,20 @@ for longer than ``after_s`` steers towards that point propagated to now, within 
 limits, until it has neighbours again. What it remembers is what it sensed, as a decentralised
 agent would; at the service's first view of the swarm the memory is the whole swarm's.
 
+``hold_at`` acts before that: a follower whose nearest neighbour is farther than ``hold_at``
+times the sensing range is about to be alone, and steers towards the centroid of the
+neighbours it still has, until one is nearer again. An aircraft that cannot fly the law's
+vertical manoeuvres (a climb the point mass makes at 60 degrees, the aircraft at 12) drifts
+out of its last links slowly; turning towards them while they are still sensed keeps them
+(docs/flown-gap.md).
+
 Kinematic reference runs keep the thesis's law; this is a flight remedy, on by default in
 ``fly`` and ``serve`` (``--no-rejoin``).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,14 +32,20 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class RejoinConfig:
-    """after_s: how long a follower must have had no neighbour before it steers back."""
+    """after_s: how long a follower must have had no neighbour before it steers back.
+    hold_at: the fraction of the sensing range beyond which a follower's nearest neighbour
+    makes it steer towards its neighbours while it still has them (None: only once alone).
+    0.8 keeps the flown 3D run 2 connected (docs/flown-gap.md, "Holding on")."""
 
     enabled: bool = True
     after_s: float = 3.0
+    hold_at: float | None = 0.8
 
     def __post_init__(self) -> None:
         if not self.after_s >= 0:
             raise ValueError(f"rejoin after_s must be >= 0, got {self.after_s}")
+        if self.hold_at is not None and not 0.0 < self.hold_at <= 1.0:
+            raise ValueError(f"rejoin hold_at must be in (0, 1], got {self.hold_at}")
 
 
 def rejoin_controls(
@@ -76,10 +90,17 @@ class RejoinMemory:
         pairs: NDArray[np.intp],
         informed: NDArray[np.bool_],
         now: float,
+        sensing_range: float = math.inf,
     ) -> tuple[NDArray[np.intp], Array]:
         """Take this tick's graph of the n members (R, V (n, 3), pairs (k, 2)); returns the
-        rows of the followers that must rejoin and their goals (m, 3)."""
+        rows of the followers that must rejoin or hold on, and their goals (m, 3)."""
         n = len(ids)
+        hold = self.config.hold_at
+        nearest = np.full(n, math.inf)
+        if hold is not None and pairs.size:
+            d = np.linalg.norm(R[pairs[:, 0]] - R[pairs[:, 1]], axis=1)
+            np.minimum.at(nearest, pairs[:, 0], d)
+            np.minimum.at(nearest, pairs[:, 1], d)
         src = np.concatenate([pairs[:, 0], pairs[:, 1]]) if pairs.size else np.zeros(0, int)
         dst = np.concatenate([pairs[:, 1], pairs[:, 0]]) if pairs.size else np.zeros(0, int)
         deg = np.bincount(src, minlength=n).astype(float)
@@ -95,6 +116,10 @@ class RejoinMemory:
             if deg[k] > 0:
                 self.seen[s] = (nbr_sum[k] / deg[k], vel_sum[k] / deg[k], now)
                 self.alone_since.pop(s, None)
+                if (self.config.enabled and hold is not None and not informed[k]
+                        and nearest[k] > hold * sensing_range):  # fmt: skip
+                    rows.append(k)
+                    goals.append(self.seen[s][0])
                 continue
             since = self.alone_since.setdefault(s, now)
             if not self.config.enabled or informed[k]:

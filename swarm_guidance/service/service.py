@@ -703,7 +703,8 @@ class GuidanceService:
                 c, sp = self._no_pitch(sub, c, air)
             member_ids = [ids[k] for k in act]
             rows, goals = self.rejoin.update(member_ids, sub.R, sub.T * sub.u[:, None],
-                                             c.pairs, informed[act], now)  # fmt: skip
+                                             c.pairs, informed[act], now,
+                                             self.params.agent.sensing_range)  # fmt: skip
             if rows.size:
                 c, sp = self._rejoin(sub, rows, goals, c, sp, air)
                 rejoining[act[rows]] = True
@@ -752,9 +753,14 @@ class GuidanceService:
         return replace(c, q=q), replace(sp, climb_mps=zero, pitch_rad=zero)
 
     def _note_rejoin(self, now_rejoining: set[int], now: float) -> None:
+        cfg = self.config.rejoin
         for sid in sorted(now_rejoining - self._rejoining):
-            self.control.note(now, sid, "rejoin", "no neighbour for "
-                              f"{self.config.rejoin.after_s:g} s: steering back to the swarm")
+            if sid in self.rejoin.alone_since:
+                why = f"no neighbour for {cfg.after_s:g} s: steering back to the swarm"
+            else:
+                why = (f"nearest neighbour beyond {cfg.hold_at:g} x the sensing range: "
+                       "steering towards its neighbours")
+            self.control.note(now, sid, "rejoin", why)
         for sid in sorted(self._rejoining - now_rejoining):
             self.control.note(now, sid, "rejoin", "back among neighbours")
         self._rejoining = now_rejoining

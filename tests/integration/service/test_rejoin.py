@@ -81,3 +81,26 @@ def test_rejoin_steering_signs_and_limits(planar):
         assert (q == 0).all()
     else:
         assert q[2] == pytest.approx(0.4 / np.sqrt(2))
+
+
+def test_a_follower_whose_nearest_neighbour_is_near_the_edge_holds_on_to_its_neighbours():
+    from swarm_guidance.service.rejoin import RejoinMemory
+
+    # 0 --130 m-- 1 --100 m-- 2; 3 is 140 m from 2 but informed; sensing range 150 m
+    R = np.array([[0.0, 0, 0], [130.0, 0, 0], [230.0, 0, 0], [230.0, 140.0, 0]])
+    V = np.tile([11.0, 0.0, 0.0], (4, 1))
+    pairs = np.array([[0, 1], [1, 2], [2, 3]])
+    informed = np.array([False, False, False, True])
+    mem = RejoinMemory(RejoinConfig(hold_at=0.8))
+    rows, goals = mem.update([1, 2, 3, 4], R, V, pairs, informed, 0.0, 150.0)
+    assert rows.tolist() == [0]  # 130 m > 120 m; 1 and 2 have a neighbour within 120 m
+    assert goals[0] == pytest.approx(R[1])  # towards the centroid of the neighbours it has
+    assert not mem.alone_since  # it is not alone
+    # 3 is informed: its waypoint leads it, it is never held
+    # the same graph with holding off, or past a nearer threshold: nobody
+    for cfg in (RejoinConfig(hold_at=None), RejoinConfig(hold_at=0.9), RejoinConfig(
+            enabled=False, hold_at=0.8)):  # fmt: skip
+        rows, _ = RejoinMemory(cfg).update([1, 2, 3, 4], R, V, pairs, informed, 0.0, 150.0)
+        assert rows.size == 0, cfg
+    with pytest.raises(ValueError, match="hold_at"):
+        RejoinConfig(hold_at=1.5)
