@@ -1,4 +1,4 @@
-"""Evaluation of a run against the criteria of controller spec §6.
+"""Evaluation of a run against the criteria of docs/design/law.md §6.
 
 Everything here is a pure function of a :class:`~swarm_guidance.simulate.Trajectory` (or of the
 same arrays from a flown run) and the controller parameters.
@@ -22,7 +22,7 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Tolerances:
-    """Tolerances of spec §6."""
+    """Tolerances of law.md §6."""
 
     speed: float = 1.0  # δu, m/s
     heading: float = 0.1  # δh
@@ -42,7 +42,7 @@ class Judgement:
 
 @dataclass
 class Criterion:
-    """One criterion of spec §6. ``passed`` is None where it does not apply (2D pitch)."""
+    """One criterion of law.md §6. ``passed`` is None where it does not apply (2D pitch)."""
 
     id: int
     name: str
@@ -95,7 +95,7 @@ def judge_points(traj: Trajectory) -> list[tuple[str, int]]:
 
     Each waypoint before the last is judged at the first logged sample at or after the time it
     was reached (the new waypoint's assignment time t_w); the end of the run counts as reaching
-    the last waypoint (spec §6).
+    the last waypoint (law.md §6).
     """
     pts: list[tuple[str, int]] = []
     last = traj.waypoints_m.shape[0] - 1
@@ -119,7 +119,7 @@ def nearest_neighbour_distances(R: Array) -> Array:
 def evaluate(
     traj: Trajectory, params: ControllerParams, tol: Tolerances | None = None
 ) -> list[Criterion]:
-    """Judge the ten criteria of spec §6 on a trajectory."""
+    """Judge the ten criteria of law.md §6 on a trajectory."""
     tol = tol or Tolerances()
     ag = params.agent
     is3d = params.model == "3d"
@@ -198,8 +198,8 @@ def energy_rate(traj: Trajectory) -> Array:
 
 
 def cohesion_statistics(traj: Trajectory) -> tuple[bool, float]:
-    """Cohesion as the thesis reads it off its relative-position statistics (controller spec
-    §9): the largest pair distance at the end is below its value at the start. Returns
+    """Cohesion as the thesis reads it off its relative-position statistics (docs/design/law.md
+    §6): the largest pair distance at the end is below its value at the start. Returns
     (passed, max r_ij(end) / max r_ij(0))."""
     if traj.R.shape[1] < 2:
         return True, 0.0

@@ -109,7 +109,7 @@ class ServiceConfig:
     take_control: bool = False
     discover_s: float = 5.0
     stream_rate_hz: float = 25.0
-    #: auto: the compiled kernel's per-tick law unless the params use the spec §10 extensions;
+    #: auto: the compiled kernel's per-tick law unless the params use the law.md §10 extensions;
     #: reference: the numpy law. Both compute the same function (tested).
     engine: str = "auto"
     #: How often λ2 (a diagnostic, not used by the law) is recomputed, s: 0 every tick; None
@@ -141,7 +141,7 @@ class ServiceConfig:
             raise ValueError("the kernel implements the thesis law only: use engine reference")
 
     def controller_params(self) -> ControllerParams:
-        """The law's parameters with its yaw-rate limit tied to the bank limit (flight spec):
+        """The law's parameters with its yaw-rate limit tied to the bank limit (docs/design/flight.md §3):
         Ur = g tan(bank_max) / u_crs, if that is the tighter of the two. With
         ``airframe_limits`` all of Ua, Ur, Uq come from the vehicle limits
         (:meth:`VehicleLimits.law_limits`: one source of truth for the law and the setpoints),
@@ -227,7 +227,7 @@ NUMPY_TICK = TickFunctions()
 
 def compiled_tick_functions() -> TickFunctions:
     """kernel_controls, kernel_energy, kernel_lambda2 and kernel_setpoints of
-    :mod:`swarm_guidance.kernel`: the thesis law only (no spec §10 extensions)."""
+    :mod:`swarm_guidance.kernel`: the thesis law only (no docs/design/law.md §10 extensions)."""
     from swarm_guidance import kernel
 
     return TickFunctions(kernel.kernel_controls, kernel.kernel_energy, kernel.kernel_lambda2,
