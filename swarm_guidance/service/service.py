@@ -141,7 +141,7 @@ class ServiceConfig:
             raise ValueError("the kernel implements the thesis law only: use engine reference")
 
     def controller_params(self) -> ControllerParams:
-        """The law's parameters with its yaw-rate limit tied to the bank limit (docs/design/flight.md §3):
+        """The law's parameters with its yaw-rate limit tied to the bank limit (flight.md §3):
         Ur = g tan(bank_max) / u_crs, if that is the tighter of the two. With
         ``airframe_limits`` all of Ua, Ur, Uq come from the vehicle limits
         (:meth:`VehicleLimits.law_limits`: one source of truth for the law and the setpoints),
