@@ -134,8 +134,8 @@ class LiveFeed:
             self.series.append((f["t"], f["lambda2"], f["V"], f["dmin"]))
             self.trail.append((f["t"], f["x"], f["y"]))
             with self._cond:
+                self.data = data  # before seq: a stream reads seq without the lock
                 self.seq += 1
-                self.data = data
                 self._cond.notify_all()
             self.build_s.append(time.perf_counter() - t0)
             # at most rate_hz frames a second: the rest of the period is the tick's
@@ -147,6 +147,11 @@ class LiveFeed:
             self._cond.wait_for(lambda: self.seq != seq or self._closed, timeout)
             if self.seq == seq or self._closed:
                 return seq, None
+            return self.seq, self.data
+
+    def latest(self) -> tuple[int, bytes]:
+        """The number of the newest frame and the frame (0, b"" before the first)."""
+        with self._cond:
             return self.seq, self.data
 
     def history(self) -> dict[str, Any]:
@@ -241,8 +246,8 @@ class _Handler(BaseHTTPRequestHandler):
         self.close_connection = True
         seq = -1
         with contextlib.suppress(BrokenPipeError, ConnectionResetError, OSError):
-            if feed.seq:  # the latest frame at once
-                seq, first = feed.seq, feed.data
+            seq, first = feed.latest()
+            if seq:  # the latest frame at once
                 self.wfile.write(b"data: " + first + b"\n\n")
                 self.wfile.flush()
             while not feed.closed and not self.server.stopping:
