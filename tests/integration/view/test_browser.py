@@ -49,7 +49,8 @@ def test_live_page_of_a_six_aircraft_fly(tmp_path):
             t0 = time.monotonic()
             later = b.wait_for(lambda d: _updates(d) >= _updates(first) + 10, 10)
             rate = (_updates(later) - _updates(first)) / (time.monotonic() - t0)
-            assert later["aircraft"] == "6" and int(later["edges"]) >= 5
+            assert later["aircraft"] == "6"
+            assert int(later["edges"]) >= 5
             assert later["waypoints"] == "2"
             assert float(later["t"]) > float(first["t"])  # the swarm moves on
             assert rate >= 5.0, rate
@@ -69,8 +70,10 @@ def test_recorded_page_plays(tmp_path):
         with Browser() as b:
             b.goto(view.url + "?play")
             d = b.wait_for(lambda d: _updates(d) >= 5 and float(d.get("t", "0")) > 0, 15)
-            assert d["kind"] == "recorded" and d["playing"] == "1"
-            assert d["aircraft"] == "6" and d["edges"] == "15"
+            assert d["kind"] == "recorded"
+            assert d["playing"] == "1"
+            assert d["aircraft"] == "6"
+            assert d["edges"] == "15"
             assert not b.evaluate("document.getElementById('player').hidden")
             # the slider shows any sample: the last one
             b.evaluate("(() => { const s = document.getElementById('slider');"

@@ -101,12 +101,16 @@ def test_live_frames_of_45_vehicles_arrive_at_5_per_second_or_more(live45):
     rate = (len(frames) - 2) / span
     assert rate >= 5.0, rate
     f = frames[-1]
-    assert len(f["ids"]) == 45 and f["fresh"] == [True] * 45 and len(f["edges"]) > 45
+    assert len(f["ids"]) == 45
+    assert f["fresh"] == [True] * 45
+    assert len(f["edges"]) > 45
     assert sum(f["informed"]) == int(sc.informed.sum())
     assert [g["seq"] for g in frames] == sorted(g["seq"] for g in frames)
     status, body = _get(view.url + "history")
     h = json.loads(body)
-    assert status == 200 and len(h["t"]) >= len(frames) - 1 and len(h["trail"]["x"][-1]) == 45
+    assert status == 200
+    assert len(h["t"]) >= len(frames) - 1
+    assert len(h["trail"]["x"][-1]) == 45
 
 
 def test_read_only_and_static(live45):
@@ -137,11 +141,14 @@ def test_recorded_run_by_sample(sim_dir):
     view = ViewServer(run=RecordedRun.load(sim_dir))
     try:
         meta = json.loads(_get(view.url + "meta")[1])
-        assert meta["kind"] == "recorded" and meta["run"] == "simulate"
+        assert meta["kind"] == "recorded"
+        assert meta["run"] == "simulate"
         ov = json.loads(_get(view.url + "run")[1])
         assert len(ov["t"]) == meta["samples"]
         f = json.loads(_get(view.url + "frame?k=7")[1])
-        assert f["k"] == 7 and f["t"] == ov["t"][7] and len(f["edges"]) == 15
+        assert f["k"] == 7
+        assert f["t"] == ov["t"][7]
+        assert len(f["edges"]) == 15
         assert _get(view.url + "frame?k=x")[0] == 400
         assert _get(view.url + "events")[0] == 404
     finally:
@@ -160,7 +167,8 @@ def test_view_command_serves_a_recorded_run(sim_dir):
                 break
         assert url is not None
         meta = json.loads(_get(url + "meta")[1])
-        assert meta["ids"] == [1, 2, 3, 4, 5, 6] and meta["sensing_range_m"] == 150.0
+        assert meta["ids"] == [1, 2, 3, 4, 5, 6]
+        assert meta["sensing_range_m"] == 150.0
     finally:
         p.terminate()
         assert p.wait(timeout=10) == 0

@@ -31,9 +31,12 @@ def test_edges_degree_distance_and_heading():
     assert f["degree"] == [1, 1, 0]
     assert f["dmin"] == pytest.approx(100.0)
     assert f["course"] == [0.0, 90.0, 270.0]  # degrees from north, clockwise
-    assert f["ids"] == [1, 2, 3] and f["informed"] == [True, False, False]
-    assert f["fresh"] == [True] * 3 and f["member"] == [True] * 3
-    assert f["commanded"] is None and f["mode"] is None  # a kinematic run has none
+    assert f["ids"] == [1, 2, 3]
+    assert f["informed"] == [True, False, False]
+    assert f["fresh"] == [True] * 3
+    assert f["member"] == [True] * 3
+    assert f["commanded"] is None
+    assert f["mode"] is None
 
 
 def test_only_members_are_nodes_of_the_graph():
@@ -49,7 +52,8 @@ def test_stale_vehicles_do_not_count_for_the_distance_and_nan_is_null():
     f = _frame(fresh=np.array([True, False, True]), lambda2=math.nan,
                link_age_s=np.array([0.1, math.inf, 0.2]))  # fmt: skip
     assert f["dmin"] == pytest.approx(math.hypot(50.0, 400.0), abs=0.01)
-    assert f["lambda2"] is None and f["link_age_s"] == [0.1, None, 0.2]
+    assert f["lambda2"] is None
+    assert f["link_age_s"] == [0.1, None, 0.2]
     json.dumps(f, allow_nan=False)  # what the server sends: strict JSON
 
 
@@ -76,10 +80,13 @@ def test_frame_of_a_tick_record():
                                                                                  math.nan]),
     )  # fmt: skip
     f = frame_from_record(rec, 150.0, frozenset({5}), ["0.1 s  4: taken"])
-    assert f["ids"] == [4, 5, 6] and f["informed"] == [False, True, False]
-    assert f["edges"] == [[0, 1]] and f["waypoint"] == 1
+    assert f["ids"] == [4, 5, 6]
+    assert f["informed"] == [False, True, False]
+    assert f["edges"] == [[0, 1]]
+    assert f["waypoint"] == 1
     assert f["bank_deg"] == [round(math.degrees(0.1), 1), None, None]
-    assert f["why"][1] == "not armed" and f["events"] == ["0.1 s  4: taken"]
+    assert f["why"][1] == "not armed"
+    assert f["events"] == ["0.1 s  4: taken"]
     json.dumps(f, allow_nan=False)
 
 

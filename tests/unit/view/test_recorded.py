@@ -25,12 +25,17 @@ def sim_dir(tmp_path_factory):
 
 def test_kinematic_run(sim_dir):
     r = RecordedRun.load(sim_dir)
-    assert r.kind == "simulate" and r.sensing_range_m == 150.0 and r.separation_m == 20.0
+    assert r.kind == "simulate"
+    assert r.sensing_range_m == 150.0
+    assert r.separation_m == 20.0
     m = r.meta()
-    assert m["kind"] == "recorded" and m["ids"] == [1, 2, 3, 4, 5, 6]
+    assert m["kind"] == "recorded"
+    assert m["ids"] == [1, 2, 3, 4, 5, 6]
     assert m["informed"] == [True, False, False, False, True, False]
     f = r.frame(0)
-    assert f["k"] == 0 and len(f["x"]) == 6 and len(f["edges"]) == 15  # all within 150 m
+    assert f["k"] == 0
+    assert len(f["x"]) == 6
+    assert len(f["edges"]) == 15
     assert r.frame(10**6)["k"] == r.n_samples - 1  # clipped
     ov = r.overview()
     assert len(ov["t"]) == r.n_samples == len(ov["dmin"])
@@ -47,7 +52,8 @@ def test_sensing_range_given_or_unknown(sim_dir, tmp_path):
     (tmp_path / "criteria.json").write_text(json.dumps(crit))
     (tmp_path / "trajectory.npz").write_bytes((sim_dir / "trajectory.npz").read_bytes())
     r = RecordedRun.load(tmp_path)
-    assert r.sensing_range_m is None and r.frame(0)["edges"] == []
+    assert r.sensing_range_m is None
+    assert r.frame(0)["edges"] == []
 
 
 def test_serve_run_matches_columns_of_heard_vehicles(sim_dir, tmp_path):
@@ -70,11 +76,16 @@ def test_serve_run_matches_columns_of_heard_vehicles(sim_dir, tmp_path):
                         input_hz=np.full((K, n), 25.0), ids=np.arange(11, 11 + n),
                         control=control, why=why, obstacle=obstacle)  # fmt: skip
     r = RecordedRun.load(tmp_path)
-    assert r.kind == "serve" and r.ids == [11, 12, 13, 14, 15, 16]
+    assert r.kind == "serve"
+    assert r.ids == [11, 12, 13, 14, 15, 16]
     f = r.frame(3)
-    assert f["obstacle"][2] and not f["member"][2] and f["commanded"][2] is False
-    assert f["control"][2] == "lost" and f["why"][2] == "mode changed to RTL"
-    assert all(2 not in e for e in f["edges"]) and len(f["edges"]) == 10  # K5 of the others
+    assert f["obstacle"][2]
+    assert not f["member"][2]
+    assert f["commanded"][2] is False
+    assert f["control"][2] == "lost"
+    assert f["why"][2] == "mode changed to RTL"
+    assert all(2 not in e for e in f["edges"])
+    assert len(f["edges"]) == 10
     assert f["input_hz"] == [25.0] * 6
 
 
