@@ -15,6 +15,13 @@ def _view(args: argparse.Namespace) -> int:
     from swarm_guidance.view.recorded import RecordedRun
     from swarm_guidance.view.server import ViewServer, parse_address
 
+    stop = threading.Event()
+
+    def on_signal(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
     run = RecordedRun.load(Path(args.run), sensing_range_m=args.sensing_range)
     host, port = parse_address(args.address)
     view = ViewServer(host, port, run=run)
@@ -27,13 +34,6 @@ def _view(args: argparse.Namespace) -> int:
         import webbrowser
 
         webbrowser.open(view.url)
-    stop = threading.Event()
-
-    def on_signal(signum: int, frame: FrameType | None) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
     t_end = None if args.duration is None else time.monotonic() + args.duration
     try:
         while not stop.is_set() and (t_end is None or time.monotonic() < t_end):

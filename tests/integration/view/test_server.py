@@ -117,7 +117,8 @@ def test_read_only_and_static(live45):
     view, _ = live45
     for path in ("", "static/view.js", "static/view.css", "meta"):
         status, body = _get(view.url + path)
-        assert status == 200 and body, path
+        assert status == 200, path
+        assert body, path
     assert json.loads(_get(view.url + "meta")[1])["kind"] == "live"
     assert _get(view.url + "nothing")[0] == 404
     assert _get(view.url + "frame?k=1")[0] == 404  # a live view has no samples
