@@ -19,6 +19,7 @@ demo: $(STAMP)
 	@echo "figures: runs/demo/flown/figures, runs/demo/kinematic/figures; comparison: runs/demo/COMPARE.md"
 
 test: $(STAMP)
+	bash .ci/ensure-chromium.sh
 	$(BIN)/python -m pytest -q tests
 
 lint: $(STAMP)
