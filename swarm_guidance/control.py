@@ -13,11 +13,18 @@ it would have if the obstacles were swarm members, gain_scale(L_ii + M_i, N + m)
 obstacles in range of agent i, m obstacles in all); the agent-to-agent part keeps its own
 scale, so without obstacles the law is the thesis's unchanged. Obstacles count neither in the
 degree nor in the pairs.
+
+Scenario obstacles (balloons, masts, other traffic) may be bodies of a radius rho_o and carry a
+gain gamma_o: the potential is then measured from the surface, at d_io = max(r_io - rho_o, r0)
+(held at one wingspan from the surface inside it, so that it never fades as an agent goes
+deeper), the range test is r_io <= r_sen + rho_o, and the repulsion is gamma_o min(g(d_io), 0)
+Rhat_io. Radius 0 and gain 1, the defaults, are the aircraft obstacles above, bit for bit.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,6 +49,8 @@ class Controls:
     a, r, q: (n_agents,) saturated controls (m/s^2, rad/s, rad/s).
     terms_a, terms_r, terms_q: (n_agents, 4) terms before saturation, order consensus, apf,
     target, damping.  pairs: (n_pairs, 2) the neighbour pairs used.  degree: (n_agents,) L_ii.
+    edges: (n_edges, 2) the directed relation (i, j), j in N_i, when the law ran over one
+    (knn or sensed states), else None.
     """
 
     a: Array
@@ -52,6 +61,7 @@ class Controls:
     terms_q: Array
     pairs: graph.Pairs
     degree: Array
+    edges: graph.Edges | None = None
 
 
 def gain_scale(degree: Array, n_agents: int) -> Array:
@@ -92,43 +102,81 @@ def finite_obstacles(obstacles_m: Array | None) -> Array:
     return np.ascontiguousarray(obs[np.isfinite(obs).all(axis=1)])
 
 
-def obstacle_pairs(R: Array, obstacles_m: Array, r_sen: float) -> NDArray[np.intp]:
-    """(k, 2) pairs (agent i, obstacle o) with ||R_i - R_o||^2 <= r_sen^2, sorted
-    lexicographically. R: (n_agents, 3), obstacles_m: (m, 3) finite, both ENU m.
+def obstacle_set(
+    obstacles_m: Array | None, radius_m: Array | None = None, gain: Array | None = None
+) -> tuple[Array, Array, Array]:
+    """The obstacles the law takes into account, with their radii (m) and gains: the rows of
+    ``obstacles_m`` ((m, 3), ENU m) whose coordinates are finite, as contiguous (m', 3),
+    (m',), (m',) float64 arrays. ``radius_m`` (default 0) and ``gain`` (default 1) are (m,)
+    or scalars; radii must be >= 0 and gains >= 0 (ValueError otherwise)."""
+    obs = finite_obstacles(obstacles_m)
+    if obstacles_m is None or np.asarray(obstacles_m).size == 0:
+        return obs, np.zeros(0), np.zeros(0)
+    full = np.asarray(obstacles_m, dtype=np.float64)
+    keep = np.isfinite(full).all(axis=1)
+    m = full.shape[0]
+    rad = np.broadcast_to(np.asarray(0.0 if radius_m is None else radius_m, float), (m,))
+    gam = np.broadcast_to(np.asarray(1.0 if gain is None else gain, float), (m,))
+    if not (np.all(np.isfinite(rad)) and np.all(rad >= 0)):
+        raise ValueError("obstacle radii must be finite and >= 0")
+    if not (np.all(np.isfinite(gam)) and np.all(gam >= 0)):
+        raise ValueError("obstacle gains must be finite and >= 0")
+    return obs, np.ascontiguousarray(rad[keep]), np.ascontiguousarray(gam[keep])
 
-    The test is the graph's, dx*dx + dy*dy + dz*dz <= r_sen*r_sen, whether the candidates are
-    all combinations (up to OBSTACLE_DIRECT_MAX) or proposed by KD-trees at a slightly
-    inflated radius: the same pairs either way.
+
+def obstacle_pairs(
+    R: Array, obstacles_m: Array, r_sen: float, radius_m: Array | None = None
+) -> NDArray[np.intp]:
+    """(k, 2) pairs (agent i, obstacle o) with ||R_i - R_o||^2 <= (r_sen + rho_o)^2, sorted
+    lexicographically. R: (n_agents, 3), obstacles_m: (m, 3) finite, both ENU m; radius_m:
+    (m,) obstacle radii rho_o, m (default 0).
+
+    The test is the graph's, dx*dx + dy*dy + dz*dz <= r_sen*r_sen (radius 0), whether the
+    candidates are all combinations (up to OBSTACLE_DIRECT_MAX) or proposed by KD-trees at a
+    slightly inflated radius: the same pairs either way.
     """
     n, m = R.shape[0], obstacles_m.shape[0]
+    rad = np.zeros(m) if radius_m is None else np.asarray(radius_m, dtype=np.float64)
     if n * m <= OBSTACLE_DIRECT_MAX:
         i, o = np.divmod(np.arange(n * m, dtype=np.intp), max(m, 1))
     else:
+        reach = r_sen + (float(rad.max()) if m else 0.0)
         cand = cKDTree(R).sparse_distance_matrix(
-            cKDTree(obstacles_m), r_sen * (1.0 + 1e-9) + 1e-12, output_type="ndarray"
+            cKDTree(obstacles_m), reach * (1.0 + 1e-9) + 1e-12, output_type="ndarray"
         )
         order = np.lexsort((cand["j"], cand["i"]))
         i, o = cand["i"][order].astype(np.intp), cand["j"][order].astype(np.intp)
     d = R[i] - obstacles_m[o]
-    keep = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= r_sen * r_sen
+    lim = r_sen + rad[o]
+    keep = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2] <= lim * lim
     return np.stack([i[keep], o[keep]], axis=1)
 
 
 def _obstacle_repulsion(
-    R: Array, obstacles_m: Array, params: ControllerParams, degree: Array
-) -> tuple[Array, Array]:
-    """Sum over the obstacles o in range of each agent of min(g(r_io), 0) Rhat_io, (n, 3), and
-    the gain factor of that sum, gain_scale(L_ii + M_i, N + m), (n,). obstacles_m: (m, 3)
-    finite, m >= 1."""
+    R: Array, obstacles_m: Array, params: ControllerParams, degree: Array,
+    radius_m: Array | None = None, gain: Array | None = None,
+) -> tuple[Array, Array]:  # fmt: skip
+    """Sum over the obstacles o in range of each agent of gamma_o min(g(d_io), 0) Rhat_io,
+    (n, 3), and the gain factor of that sum, gain_scale(L_ii + M_i, N + m), (n,).
+    obstacles_m: (m, 3) finite, m >= 1; radius_m, gain: (m,) (default 0 and 1); d_io is the
+    distance from the surface (module docstring)."""
     n, r_sen = R.shape[0], params.agent.sensing_range
-    io = obstacle_pairs(R, obstacles_m, r_sen)
-    i = io[:, 0]
-    Rio = R[i] - obstacles_m[io[:, 1]]
+    m = obstacles_m.shape[0]
+    rad = np.zeros(m) if radius_m is None else radius_m
+    gam = np.ones(m) if gain is None else gain
+    io = obstacle_pairs(R, obstacles_m, r_sen, rad)
+    i, o = io[:, 0], io[:, 1]
+    Rio = R[i] - obstacles_m[o]
     rio = np.sqrt(_rowdot(Rio, Rio))
-    wt = neighbour_weight(rio, r_sen, params.extensions.smooth_band_m)
-    w = (np.minimum(_apf_factor(rio, params), 0.0) * wt)[:, None] * Rio  # repulsion only
+    ro = rad[o]
+    solid = ro > 0
+    dio = np.where(solid, np.maximum(rio - ro, params.agent.wingspan), rio)
+    ratio = np.where(solid, dio / np.where(solid, rio, 1.0), 1.0)  # g(d)/r = (g(d)/d)(d/r)
+    wt = neighbour_weight(dio, r_sen, params.extensions.smooth_band_m)
+    f = np.minimum(_apf_factor(dio, params), 0.0) * ratio * gam[o]  # repulsion only
+    w = (f * wt)[:, None] * Rio
     in_range = np.bincount(i, minlength=n).astype(float)
-    return _sum_rows(i, w, n), gain_scale(degree + in_range, n + obstacles_m.shape[0])
+    return _sum_rows(i, w, n), gain_scale(degree + in_range, n + m)
 
 
 def _add_obstacle_apf(
@@ -159,20 +207,22 @@ def control_terms(
     params: ControllerParams,
     pairs: graph.Pairs,
     obstacles_m: Array | None = None,
+    obstacle_radius_m: Array | None = None,
+    obstacle_gain: Array | None = None,
 ) -> tuple[Array, Array, Array, Array]:
     """The four terms of a, r and q for every agent, given the neighbour pairs.
 
     target_m: (3,) current waypoint, ENU m; informed: (n_agents,) bool; obstacles_m: None or
-    (m, 3) obstacle positions, ENU m (rows with a non-finite coordinate are ignored).
+    (m, 3) obstacle positions, ENU m (rows with a non-finite coordinate are ignored), with
+    their radii (m,) m and gains (m,) (module docstring; default 0 and 1).
     Returns terms_a, terms_r, terms_q (each (n_agents, 4)) and the degree (n_agents,).
     """
-    R, T, N, B, u = state.R, state.T, state.N, state.B, state.u
+    R, T, u = state.R, state.T, state.u
     n = state.n_agents
-    k, ag = params.gains, params.agent
+    ag = params.agent
     i, j = pairs[:, 0], pairs[:, 1]
 
     deg = graph.degree(n, pairs)
-    scale = gain_scale(deg, n)
 
     # Per pair, g(r_ij) Rhat_ij = (g(r)/r) R_ij; the same with opposite sign for (j, i).
     ext = params.extensions
@@ -187,6 +237,66 @@ def control_terms(
     S = _sum_rows(src, T[dst] * wt2[:, None], n)  # S_i = sum_j T_j
     sum_u = np.bincount(src, weights=u[dst] * wt2, minlength=n)  # sum_j u_j
     wdeg = np.bincount(src, weights=wt2, minlength=n)  # = deg without extensions
+    sum_z = None
+    if params.model == "3d" and ext.altitude_gain > 0:
+        sum_z = np.bincount(src, weights=R[dst, 2] * wt2, minlength=n)
+    ta, tr, tq = _assemble(state, target_m, informed, params, deg, F, S, sum_u, wdeg, sum_z)
+    _obstacle_terms(ta, tr, tq, state, params, deg, obstacles_m, obstacle_radius_m,
+                    obstacle_gain)  # fmt: skip
+    return ta, tr, tq, deg
+
+
+def control_terms_directed(
+    state: SwarmState,
+    sensed: SwarmState,
+    target_m: Array,
+    informed: NDArray[np.bool_],
+    params: ControllerParams,
+    edges: graph.Edges,
+    obstacles_m: Array | None = None,
+    obstacle_radius_m: Array | None = None,
+    obstacle_gain: Array | None = None,
+) -> tuple[Array, Array, Array, Array]:
+    """The law over a directed neighbour relation: j in N_i for each edge (i, j) of ``edges``
+    ((E, 2), sorted), agent i using its own state from ``state`` and its neighbours' from
+    ``sensed`` (both n_agents; sensed may be delayed and noisy, spec §10.5). L_ii is the number
+    of neighbours agent i considers (its out-degree). With sensed = state and the edges of an
+    undirected graph in both directions it is :func:`control_terms` to rounding.
+
+    Returns terms_a, terms_r, terms_q (each (n_agents, 4)) and the out-degree (n_agents,).
+    """
+    R = state.R
+    n = state.n_agents
+    ext = params.extensions
+    i, j = edges[:, 0], edges[:, 1]
+    deg = np.bincount(i, minlength=n).astype(float)
+    Rij = R[i] - sensed.R[j]
+    rij = np.sqrt(_rowdot(Rij, Rij))
+    wt = neighbour_weight(rij, params.agent.sensing_range, ext.smooth_band_m)
+    F = _sum_rows(i, (_apf_factor(rij, params) * wt)[:, None] * Rij, n)
+    S = _sum_rows(i, sensed.T[j] * wt[:, None], n)
+    sum_u = np.bincount(i, weights=sensed.u[j] * wt, minlength=n)
+    wdeg = np.bincount(i, weights=wt, minlength=n)
+    sum_z = None
+    if params.model == "3d" and ext.altitude_gain > 0:
+        sum_z = np.bincount(i, weights=sensed.R[j, 2] * wt, minlength=n)
+    ta, tr, tq = _assemble(state, target_m, informed, params, deg, F, S, sum_u, wdeg, sum_z)
+    _obstacle_terms(ta, tr, tq, state, params, deg, obstacles_m, obstacle_radius_m,
+                    obstacle_gain)  # fmt: skip
+    return ta, tr, tq, deg
+
+
+def _assemble(
+    state: SwarmState, target_m: Array, informed: NDArray[np.bool_], params: ControllerParams,
+    deg: Array, F: Array, S: Array, sum_u: NDArray[Any], wdeg: NDArray[Any],
+    sum_z: NDArray[Any] | None,
+) -> tuple[Array, Array, Array]:  # fmt: skip
+    """The terms (n, 4) each from the neighbour sums: F_i = sum g(r_ij) Rhat_ij, S_i = sum
+    T_j, sum u_j, the weighted degree and (altitude consensus) sum z_j."""
+    R, T, N, B, u = state.R, state.T, state.N, state.B, state.u
+    n = state.n_agents
+    k, ag, ext = params.gains, params.agent, params.extensions
+    scale = gain_scale(deg, n)
 
     # h(r_iT) Rhat_iT = R_iT for the linear target potential; zero for uninformed agents.
     RiT = np.where(informed[:, None], R - np.asarray(target_m, dtype=float)[None, :], 0.0)
@@ -207,14 +317,19 @@ def control_terms(
         tq[:, CONSENSUS] = k.kc3 * scale * _rowdot(S, B)
         tq[:, APF] = -k.kp3 * scale * _rowdot(F, B)
         tq[:, TARGET] = -k.ko3 * _rowdot(RiT, B)
-        if ext.altitude_gain > 0:
-            sum_z = np.bincount(src, weights=R[dst, 2] * wt2, minlength=n)
+        if sum_z is not None:
             tq[:, CONSENSUS] += -ext.altitude_gain * scale * (wdeg * R[:, 2] - sum_z)
-    obs = finite_obstacles(obstacles_m)
+    return ta, tr, tq
+
+
+def _obstacle_terms(
+    ta: Array, tr: Array, tq: Array, state: SwarmState, params: ControllerParams, deg: Array,
+    obstacles_m: Array | None, radius_m: Array | None, gain: Array | None,
+) -> None:  # fmt: skip
+    obs, rad, gam = obstacle_set(obstacles_m, radius_m, gain)
     if obs.shape[0] > 0:
-        Fo, scale_o = _obstacle_repulsion(R, obs, params, deg)
+        Fo, scale_o = _obstacle_repulsion(state.R, obs, params, deg, rad, gam)
         _add_obstacle_apf(ta, tr, tq, state, Fo, scale_o, params)
-    return ta, tr, tq, deg
 
 
 def compute_controls(
@@ -225,6 +340,10 @@ def compute_controls(
     pairs: graph.Pairs | None = None,
     neighbour_method: str = "auto",
     obstacles_m: Array | None = None,
+    *,
+    obstacle_radius_m: Array | None = None,
+    obstacle_gain: Array | None = None,
+    sensed: SwarmState | None = None,
 ) -> Controls:
     """Evaluate the control law with saturation for every agent (spec §3 and §5).
 
@@ -235,17 +354,40 @@ def compute_controls(
     ``obstacles_m``: None or (m, 3) positions, ENU m, of aircraft not under command: repulsion
     only (see the module docstring); rows with a non-finite coordinate are ignored. None, an
     empty array or obstacles out of everyone's range give exactly the law without obstacles.
+    ``obstacle_radius_m``, ``obstacle_gain``: (m,) or scalars, default 0 and 1 (module
+    docstring).
+
+    ``sensed``: the neighbours' states as the agents sense them (noisy, delayed: spec §10.5),
+    n_agents like ``state``; with it, or with ``params.extensions.knn``, the law runs over the
+    directed relation of :func:`graph.directed_edges` (:func:`control_terms_directed`), and
+    ``pairs`` holds its symmetrised pairs (an edge either way), ``degree`` the out-degree.
     """
-    obs = finite_obstacles(obstacles_m)
-    if neighbour_method == "dense":
+    knn = int(params.extensions.knn)
+    edges: graph.Edges | None = None
+    if sensed is not None or knn > 0:
+        if pairs is not None or neighbour_method == "dense":
+            raise ValueError("a directed neighbour relation (knn, sensed) takes no pairs and "
+                             "no dense law")  # fmt: skip
+        other = state if sensed is None else sensed
+        if other.n_agents != state.n_agents:
+            raise ValueError("sensed must hold as many agents as state")
+        edges = graph.directed_edges(state.R, other.R, params.agent.sensing_range, knn)
+        ta, tr, tq, deg = control_terms_directed(
+            state, other, target_m, informed, params, edges, obstacles_m, obstacle_radius_m,
+            obstacle_gain,
+        )  # fmt: skip
+        pairs = graph.symmetrised(edges)
+    elif neighbour_method == "dense":
         if pairs is None:
             pairs = graph.pairs_direct(state.R, params.agent.sensing_range)
-        ta, tr, tq = control_terms_dense(state, target_m, informed, params, obs)
+        obs, rad, gam = obstacle_set(obstacles_m, obstacle_radius_m, obstacle_gain)
+        ta, tr, tq = control_terms_dense(state, target_m, informed, params, obs, rad, gam)
         deg = graph.degree(state.n_agents, pairs)
     else:
         if pairs is None:
             pairs = graph.neighbour_pairs(state.R, params.agent.sensing_range, neighbour_method)
-        ta, tr, tq, deg = control_terms(state, target_m, informed, params, pairs, obs)
+        ta, tr, tq, deg = control_terms(state, target_m, informed, params, pairs, obstacles_m,
+                                        obstacle_radius_m, obstacle_gain)  # fmt: skip
     Ua, Ur, Uq = params.limits
     sat = params.saturation
     a = saturate(ta, Ua, sat)
@@ -254,7 +396,7 @@ def compute_controls(
         a = np.where((state.u <= vmin) & (a < 0), 0.0, a)
     r = saturate(tr, Ur, sat)
     q = saturate(tq, Uq, sat) if params.model == "3d" else np.zeros(state.n_agents)
-    return Controls(a, r, q, ta, tr, tq, pairs, deg)
+    return Controls(a, r, q, ta, tr, tq, pairs, deg, edges)
 
 
 def control_terms_dense(
@@ -263,11 +405,13 @@ def control_terms_dense(
     informed: NDArray[np.bool_],
     params: ControllerParams,
     obstacles_m: Array | None = None,
+    obstacle_radius_m: Array | None = None,
+    obstacle_gain: Array | None = None,
 ) -> tuple[Array, Array, Array]:
     """The same law as :func:`control_terms`, written densely over all (i, j): O(n^2), and
     over all (agent, obstacle): O(n m).
 
-    obstacles_m: None or (m, 3), ENU m, as for :func:`compute_controls`.
+    obstacles_m: None or (m, 3), ENU m, with radii and gains, as for :func:`compute_controls`.
     Returns terms_a, terms_r, terms_q, each (n_agents, 4).
     """
     R, T, N, B, u = state.R, state.T, state.N, state.B, state.u
@@ -319,14 +463,18 @@ def control_terms_dense(
         )
     else:
         tq = np.zeros((n, 4))
-    obs = finite_obstacles(obstacles_m)
+    obs, rad, gam = obstacle_set(obstacles_m, obstacle_radius_m, obstacle_gain)
     if obs.shape[0] > 0:
         Do = R[:, None, :] - obs[None, :, :]  # R_io, (n, m, 3)
         d2o = Do[..., 0] * Do[..., 0] + Do[..., 1] * Do[..., 1] + Do[..., 2] * Do[..., 2]
-        Mo = d2o <= r_sen * r_sen
+        reach = r_sen + rad[None, :]
+        Mo = d2o <= reach * reach
         rio = np.sqrt(d2o)
-        wo = neighbour_weight(rio, r_sen, params.extensions.smooth_band_m)
-        Go = np.where(Mo, np.minimum(_apf_factor(rio, params), 0.0) * wo, 0.0)
+        solid = np.broadcast_to(rad[None, :] > 0, rio.shape)
+        dio = np.where(solid, np.maximum(rio - rad[None, :], ag.wingspan), rio)
+        ratio = np.where(solid, dio / np.where(solid, rio, 1.0), 1.0)
+        wo = neighbour_weight(dio, r_sen, params.extensions.smooth_band_m)
+        Go = np.where(Mo, np.minimum(_apf_factor(dio, params), 0.0) * ratio * gam * wo, 0.0)
         Fo = np.einsum("io,iok->ik", Go, Do)
         scale_o = gain_scale(deg + Mo.sum(axis=1), n + obs.shape[0])
         _add_obstacle_apf(ta, tr, tq, state, Fo, scale_o, params)

@@ -78,12 +78,29 @@ def pair_values(
     return d, du, hn, hb
 
 
+def _values_at(traj: Trajectory, k: int) -> tuple[Array, Array, Array, Array]:
+    """pair_values at logged sample k over the agents in the air then (all, without events)."""
+    if traj.present is None:
+        return pair_values(traj.R[k], traj.u[k], traj.T[k], traj.N[k], traj.B[k])
+    h = traj.present_at(k)
+    return pair_values(traj.R[k][h], traj.u[k][h], traj.T[k][h], traj.N[k][h], traj.B[k][h])
+
+
+def _start_end(traj: Trajectory) -> tuple[Array, Array]:
+    """Positions at the start and at the end of the agents in the air at both, (n', 3)."""
+    if traj.present is None:
+        return traj.R[0], traj.R[-1]
+    h = np.flatnonzero(traj.present[0] & traj.present[-1])
+    return traj.R[0][h], traj.R[-1][h]
+
+
 def pair_stats(traj: Trajectory) -> PairStats:
-    """Relative-state statistics over all pairs at every logged sample."""
+    """Relative-state statistics over all pairs at every logged sample (of the agents in the
+    air, when agents join or leave)."""
     K = traj.t.shape[0]
     out = np.zeros((4, 3, K))
     for k in range(K):
-        vals = pair_values(traj.R[k], traj.u[k], traj.T[k], traj.N[k], traj.B[k])
+        vals = _values_at(traj, k)
         for m, v in enumerate(vals):
             if v.size:
                 out[m, :, k] = (v.min(), v.mean(), v.max())
@@ -123,7 +140,6 @@ def evaluate(
     tol = tol or Tolerances()
     ag = params.agent
     is3d = params.model == "3d"
-    n = traj.R.shape[1]
     out: list[Criterion] = []
 
     # 1. collision avoidance, over every step (pairs outside r_sen are farther than r0).
@@ -131,10 +147,12 @@ def evaluate(
     out.append(Criterion(1, "collision avoidance", "r_ij(t) > r0", bool(min_d > ag.wingspan),
                          min_d, ag.wingspan))  # fmt: skip
 
-    # 2. cohesion
+    # 2. cohesion (of the agents in the air at the start and at the end)
+    R0, R1 = _start_end(traj)
+    n = R0.shape[0]
     i, j = np.triu_indices(n, k=1)
-    d0 = np.linalg.norm(traj.R[0][i] - traj.R[0][j], axis=1)
-    d1 = np.linalg.norm(traj.R[-1][i] - traj.R[-1][j], axis=1)
+    d0 = np.linalg.norm(R0[i] - R0[j], axis=1)
+    d1 = np.linalg.norm(R1[i] - R1[j], axis=1)
     ratio = float(np.max(d1 / d0)) if d0.size else 0.0
     out.append(Criterion(2, "cohesion", "r_ij(end) < r_ij(0)", bool(np.all(d1 < d0)), ratio, 1.0))
 
@@ -147,15 +165,16 @@ def evaluate(
     ):
         js = []
         for label, k in pts:
-            v = pair_values(traj.R[k], traj.u[k], traj.T[k], traj.N[k], traj.B[k])[m]
+            v = _values_at(traj, k)[m]
             worst = float(v.max()) if v.size else 0.0
             js.append(Judgement(label, float(traj.t[k]), bool(worst < limit), worst))
         worst_all = max(x.value for x in js)
         passed = all(x.passed for x in js) if applies else None
         out.append(Criterion(cid, name, cond, passed, worst_all, limit, js if applies else []))
 
-    # 6. separation error at the end
-    dmin_end = float(d1.min()) if d1.size else math.inf
+    # 6. separation error at the end (of the agents in the air then)
+    d_end = _values_at(traj, traj.t.shape[0] - 1)[0]
+    dmin_end = float(d_end.min()) if d_end.size else math.inf
     err = abs(dmin_end - ag.separation)
     out.append(Criterion(6, "separation error", "|min r_ij(end) - r_sep| < δr",
                          bool(err < tol.separation), err, tol.separation))  # fmt: skip
@@ -187,7 +206,8 @@ def _min_logged_distance(traj: Trajectory) -> float:
     """Smallest pair distance over every logged sample, O(K n log n)."""
     if traj.R.shape[1] < 2:
         return math.inf
-    return float(min(nearest_neighbour_distances(traj.R[k]).min() for k in range(traj.t.size)))
+    return float(min(nearest_neighbour_distances(traj.R[k][traj.present_at(k)]).min()
+                     for k in range(traj.t.size)))  # fmt: skip
 
 
 def energy_rate(traj: Trajectory) -> Array:
@@ -201,12 +221,13 @@ def cohesion_statistics(traj: Trajectory) -> tuple[bool, float]:
     """Cohesion as the thesis reads it off its relative-position statistics (docs/design/law.md
     §6): the largest pair distance at the end is below its value at the start. Returns
     (passed, max r_ij(end) / max r_ij(0))."""
-    if traj.R.shape[1] < 2:
+    R0, R1 = _start_end(traj)
+    if R0.shape[0] < 2:
         return True, 0.0
-    n = traj.R.shape[1]
+    n = R0.shape[0]
     i, j = np.triu_indices(n, k=1)
-    d0 = float(np.linalg.norm(traj.R[0][i] - traj.R[0][j], axis=1).max())
-    d1 = float(np.linalg.norm(traj.R[-1][i] - traj.R[-1][j], axis=1).max())
+    d0 = float(np.linalg.norm(R0[i] - R0[j], axis=1).max())
+    d1 = float(np.linalg.norm(R1[i] - R1[j], axis=1).max())
     return bool(d1 < d0), d1 / d0
 
 
@@ -214,7 +235,8 @@ def summary(
     traj: Trajectory, params: ControllerParams, criteria: list[Criterion]
 ) -> dict[str, Any]:
     """The content of criteria.json."""
-    nn = nearest_neighbour_distances(traj.R[-1]) if traj.R.shape[1] > 1 else np.zeros(0)
+    R_end = traj.R[-1][traj.present_at(traj.t.shape[0] - 1)]
+    nn = nearest_neighbour_distances(R_end) if R_end.shape[0] > 1 else np.zeros(0)
     coh_ok, coh_ratio = cohesion_statistics(traj)
     return {
         "cohesion_statistics": {"passed": coh_ok, "value": coh_ratio, "limit": 1.0,

@@ -22,12 +22,36 @@ def _save(fig: plt.Figure, path: Path) -> Path:
     return path
 
 
+def _flying(traj: Trajectory) -> np.ndarray:
+    """Positions (K, n, 3) with NaN where an agent is not in the air (joins and leaves)."""
+    if traj.present is None:
+        return traj.R
+    return np.where(traj.present[:, :, None], traj.R, np.nan)
+
+
+def _obstacles_2d(ax: plt.Axes, traj: Trajectory, ix: int, iy: int) -> None:
+    """Obstacle tracks (dashed), their last position and, for bodies, their radius."""
+    if traj.obstacles_R is None or traj.obstacles_R.shape[1] == 0:
+        return
+    obs = traj.obstacles_R
+    m = obs.shape[1]
+    rad = traj.obstacle_radius_m if traj.obstacle_radius_m is not None else np.zeros(m)
+    for o in range(m):
+        ax.plot(obs[:, o, ix], obs[:, o, iy], ls="--", lw=0.8, color="0.4")
+        if rad[o] > 0:
+            ax.add_patch(plt.Circle((obs[-1, o, ix], obs[-1, o, iy]), rad[o], color="0.5",
+                                    alpha=0.5))  # fmt: skip
+    ax.scatter(obs[-1, :, ix], obs[-1, :, iy], s=30, marker="X", color="0.2", label="obstacles")
+
+
 def _paths_2d(ax: plt.Axes, traj: Trajectory, ix: int, iy: int, labels: tuple[str, str]) -> None:
     inf = traj.informed
+    R = _flying(traj)
     for k in range(traj.R.shape[1]):
-        ax.plot(traj.R[:, k, ix], traj.R[:, k, iy], lw=0.8,
+        ax.plot(R[:, k, ix], R[:, k, iy], lw=0.8,
                 color="tab:red" if inf[k] else "tab:blue", alpha=0.8)  # fmt: skip
-    ax.scatter(traj.R[0, :, ix], traj.R[0, :, iy], s=12, color="k", marker="o", label="start")
+    ax.scatter(R[0, :, ix], R[0, :, iy], s=12, color="k", marker="o", label="start")
+    _obstacles_2d(ax, traj, ix, iy)
     wp = traj.waypoints_m
     ax.scatter(wp[:, ix], wp[:, iy], s=80, marker="*", color="gold", edgecolor="k", zorder=5,
                label="waypoints")  # fmt: skip
@@ -41,9 +65,13 @@ def trajectories(traj: Trajectory, params: ControllerParams, out: Path) -> list[
     if params.model == "3d":
         fig = plt.figure(figsize=(7, 6))
         ax = fig.add_subplot(projection="3d")
+        R = _flying(traj)
         for k in range(traj.R.shape[1]):
-            ax.plot(*traj.R[:, k, :].T, lw=0.7,
+            ax.plot(*R[:, k, :].T, lw=0.7,
                     color="tab:red" if traj.informed[k] else "tab:blue")  # fmt: skip
+        if traj.obstacles_R is not None:
+            for o in range(traj.obstacles_R.shape[1]):
+                ax.plot(*traj.obstacles_R[:, o, :].T, ls="--", lw=0.8, color="0.4")
         wp = traj.waypoints_m
         ax.scatter(*wp.T, s=80, marker="*", color="gold", edgecolor="k")
         ax.set_xlabel("x east [m]")
@@ -71,13 +99,18 @@ def trajectories(traj: Trajectory, params: ControllerParams, out: Path) -> list[
 
 def final_positions(traj: Trajectory, params: ControllerParams, out: Path) -> Path:
     fig, ax = plt.subplots(figsize=(6, 6))
-    R, T, inf = traj.R[-1], traj.T[-1], traj.informed
+    here = traj.present_at(traj.t.shape[0] - 1)
+    R, T, inf = traj.R[-1][here], traj.T[-1][here], traj.informed[here]
     ax.quiver(R[:, 0], R[:, 1], T[:, 0], T[:, 1], color=np.where(inf, "tab:red", "tab:blue"),
               scale=25, width=0.004)  # fmt: skip
     ax.scatter(R[~inf, 0], R[~inf, 1], color="tab:blue", label="follower")
     ax.scatter(R[inf, 0], R[inf, 1], color="tab:red", marker="s", label="informed")
     for k in range(R.shape[0]):
-        ax.annotate(str(k + 1), R[k, :2], textcoords="offset points", xytext=(4, 4), fontsize=7)
+        ax.annotate(str(here[k] + 1), R[k, :2], textcoords="offset points", xytext=(4, 4),
+                    fontsize=7)  # fmt: skip
+    if traj.obstacles_R is not None and traj.obstacles_R.shape[1]:
+        obs = traj.obstacles_R[-1]
+        ax.scatter(obs[:, 0], obs[:, 1], s=30, marker="X", color="0.2", label="obstacles")
     ax.set_aspect("equal")
     ax.grid(alpha=0.3)
     ax.legend()

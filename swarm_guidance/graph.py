@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 Pairs = NDArray[np.intp]  # (n_pairs, 2), i < j, sorted lexicographically
+Edges = NDArray[np.intp]  # (n_edges, 2), (i, j): j is a neighbour of i; sorted lexicographically
 
 #: Below this many agents the direct search is cheaper than building a tree.
 DIRECT_MAX_AGENTS = 64
@@ -73,6 +74,68 @@ def neighbour_pairs(R: NDArray[np.float64], r_sen: float, method: str = "auto") 
     if method == "tree":
         return pairs_tree(R, r_sen)
     raise ValueError(f"unknown neighbour method {method!r}")
+
+
+def directed_edges(
+    R: NDArray[np.float64], R_seen: NDArray[np.float64], r_sen: float, knn: int = 0
+) -> Edges:
+    """The directed neighbour relation of spec §10.3 / §10.5: edge (i, j) when agent i sees
+    j != i within r_sen, ``||R_i - R_seen_j||^2 <= r_sen^2`` (the exact test of the graph),
+    and, if ``knn`` > 0, j is among the ``knn`` nearest of those (equal distances: lower j
+    first). R: (n, 3) the agents' own positions, R_seen: (n, 3) their positions as sensed
+    (R itself without noise or delay), ENU m. Edges sorted by (i, j).
+
+    With R_seen = R and knn = 0 the relation is the undirected graph's, each pair both ways.
+    """
+    n = R.shape[0]
+    if n < 2:
+        return np.empty((0, 2), dtype=np.intp)
+    if n <= DIRECT_MAX_AGENTS:
+        i, j = np.divmod(np.arange(n * n, dtype=np.intp), n)
+        keep = i != j
+        i, j = i[keep], j[keep]
+    else:
+        cand = cKDTree(R).sparse_distance_matrix(
+            cKDTree(R_seen), r_sen * (1.0 + 1e-9) + 1e-12, output_type="ndarray"
+        )
+        i, j = cand["i"].astype(np.intp), cand["j"].astype(np.intp)
+        keep = i != j
+        i, j = i[keep], j[keep]
+    d = R[i] - R_seen[j]
+    d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
+    keep = d2 <= r_sen * r_sen
+    i, j, d2 = i[keep], j[keep], d2[keep]
+    if knn > 0:
+        order = np.lexsort((j, d2, i))  # by agent, then distance, then index
+        i, j = i[order], j[order]
+        first = np.searchsorted(i, i)  # start of each agent's run
+        rank = np.arange(i.size) - first
+        keep = rank < knn
+        i, j = i[keep], j[keep]
+    order = np.lexsort((j, i))
+    return np.stack([i[order], j[order]], axis=1).astype(np.intp)
+
+
+def symmetrised(edges: Edges) -> Pairs:
+    """The undirected pairs (i < j) of a directed relation: i ~ j when either edge is there.
+    This is the graph whose λ2 is reported for a directed relation (docs/future-work.md)."""
+    if edges.shape[0] == 0:
+        return np.empty((0, 2), dtype=np.intp)
+    p = np.unique(np.sort(edges, axis=1), axis=0)
+    return p.astype(np.intp)
+
+
+def lambda2_directed(n_agents: int, edges: Edges) -> float:
+    """Algebraic connectivity of a directed relation: the smallest real part of the
+    eigenvalues of L = D_out - A other than the zero that every Laplacian has (dense; for
+    diagnostics). 0 when the relation has no spanning tree, as for the undirected λ2."""
+    if n_agents < 2:
+        return 0.0
+    A = np.zeros((n_agents, n_agents))
+    A[edges[:, 0], edges[:, 1]] = 1.0
+    L = np.diag(A.sum(axis=1)) - A
+    w = np.sort(np.linalg.eigvals(L).real)
+    return float(max(w[1], 0.0))
 
 
 def degree(n_agents: int, pairs: Pairs) -> NDArray[np.float64]:

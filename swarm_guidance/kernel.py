@@ -56,7 +56,7 @@ from numba import njit, prange
 from numpy.typing import NDArray
 
 from swarm_guidance import graph
-from swarm_guidance.control import Controls, finite_obstacles
+from swarm_guidance.control import Controls, obstacle_set
 from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, half_to_pairs, pairs_cells
 from swarm_guidance.kernel_math import exp_neg
@@ -110,6 +110,22 @@ def check_supported(params: ControllerParams) -> None:
         raise ValueError(
             "the compiled kernel implements the thesis law only: these parameters switch on "
             "spec §10 extensions; use the reference simulator"
+        )
+
+
+def check_problem(problem: Problem) -> None:
+    """Raise ValueError if the problem asks for what only the reference simulator does:
+    sensing noise or delay, agents joining or leaving (spec §10.5). Obstacles the kernel
+    carries."""
+    why = []
+    if problem.sensing.active:
+        why.append("sensing noise or delay")
+    if problem.events or (problem.present is not None and not bool(np.all(problem.present))):
+        why.append("agents joining or leaving")
+    if why:
+        raise ValueError(
+            f"the compiled kernel does not simulate {' and '.join(why)}; use the reference "
+            "simulator (--engine reference)"
         )
 
 
@@ -458,21 +474,21 @@ def _agents_parallel(
 
 @njit(cache=True, error_model="numpy")
 def _obstacles(
-    x: Array, obs: Array, p: Array, idx: NDArray[np.int64], deg: Array, ctrl: Array,
-    terms: Array,
+    x: Array, obs: Array, orad: Array, ogain: Array, p: Array, idx: NDArray[np.int64],
+    deg: Array, ctrl: Array, terms: Array,
 ) -> None:  # fmt: skip
     """Add the obstacles' repulsion to the APF terms of every agent and saturate again
-    (control.compute_controls with obstacles_m): for each obstacle o with d2 <= r_sen^2,
-    min(g(r_io), 0) Rhat_io into Fo_i, and terms[i, :, 1] += -kp*_i Fo_i . (T_i, N_i, B_i)
-    with kp*_i scaled by the gain function at degree L_ii + M_i and swarm size N + m.
+    (control.compute_controls with obstacles_m): for each obstacle o with d2 <= (r_sen +
+    rho_o)^2, gamma_o min(g(d_io), 0) Rhat_io into Fo_i (d_io = r_io for radius 0, else
+    max(r_io - rho_o, r0)), and terms[i, :, 1] += -kp*_i Fo_i . (T_i, N_i, B_i) with kp*_i
+    scaled by the gain function at degree L_ii + M_i and swarm size N + m.
 
-    obs: (m, 3) finite, ENU m; deg (n,) L_ii; ctrl (n, 3) and terms (n, 3, 4) as _agents
-    left them. Agents with no obstacle in range are left exactly as they were. O(n m): the
-    obstacles are the few aircraft not under command.
+    obs: (m, 3) finite, ENU m; orad, ogain: (m,) radii (m) and gains; deg (n,) L_ii; ctrl
+    (n, 3) and terms (n, 3, 4) as _agents left them. Agents with no obstacle in range are
+    left exactly as they were. O(n m): obstacles are few.
     """
     n, m = x.shape[0], obs.shape[0]
     rs = p[P_RSEN]
-    rs2 = rs * rs
     a, b, cc, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
     kp1, kp2, kp3 = p[P_KP1], p[P_KP2], p[P_KP3]
     ua, ur, uq = p[P_UA], p[P_UR], p[P_UQ]
@@ -486,10 +502,18 @@ def _obstacles(
             dy = yi - obs[o, 1]
             dz = zi - obs[o, 2]
             d2 = dx * dx + dy * dy + dz * dz
-            if d2 <= rs2:
+            lim = rs + orad[o]
+            if d2 <= lim * lim:
                 cnt += 1
-                t = math.sqrt(d2) - r0
-                go = a - b * exp_neg((t * t) / cc)
+                r = math.sqrt(d2)
+                if orad[o] > 0.0:
+                    d = max(r - orad[o], r0)
+                    ratio = d / r
+                else:
+                    d = r
+                    ratio = 1.0
+                t = d - r0
+                go = (a - b * exp_neg((t * t) / cc)) * ratio * ogain[o]
                 if go < 0.0:  # repulsion only
                     fx += go * dx
                     fy += go * dy
@@ -628,8 +652,15 @@ def _run(
     items: NDArray[np.int64],
     Rb: Array,
     built: bool,
+    obs0: Array,
+    obsv: Array,
+    orad: Array,
+    ogain: Array,
 ) -> tuple[NDArray[np.int64], NDArray[np.int64], bool]:
     """Steps step0..step1-1 of the run (the last evaluates and logs only, as simulate does).
+
+    obs0, obsv (m, 3), orad, ogain (m,): obstacles at t = 0 and their velocities, radii and
+    gains (m = 0: none), placed at each stage's time as the reference simulator places them.
 
     x: (n, 13) stacked state at step0, updated in place. istate = (waypoint index, next log row,
     half-list builds so far); fstate = (min d2, max |a|, max |r|, max |q|) so far. logs_x (K, n,
@@ -677,6 +708,8 @@ def _run(
     li = istate[1]
     half_dt = 0.5 * dt
     sixth_dt = dt / 6.0
+    n_obs = obs0.shape[0]
+    obs = np.empty_like(obs0)
 
     for step in range(step0, step1):
         target = wps[wp]
@@ -712,6 +745,12 @@ def _run(
                 _agents_parallel(src, acc, target, informed, p, idx, gains, ctrl, terms, deg)
             else:
                 _agents(src, acc, target, informed, p, idx, gains, ctrl, terms, deg)
+            if n_obs > 0:
+                tt = step * dt + (0.0 if s == 0 else (half_dt if s < 3 else dt))
+                for o in range(n_obs):
+                    for m in range(3):
+                        obs[o, m] = obs0[o, m] + tt * obsv[o, m]
+                _obstacles(src, obs, orad, ogain, p, idx, deg, ctrl, terms)
             if s == 0:
                 fstate[0] = min(fstate[0], md)
                 for i in range(n):
@@ -828,6 +867,14 @@ def simulate_fast(
     n = initial.n_agents
     params = problem.params
     p, idx = pack_params(params)
+    check_problem(problem)
+    ob = problem.obstacles
+    if ob is not None and ob.count > 0:
+        obs0, obsv, orad, ogain = (np.ascontiguousarray(a, dtype=np.float64) for a in (
+            ob.position_m, ob.velocity_mps, ob.radius_m, ob.gain))  # fmt: skip
+    else:
+        obs0, obsv = np.zeros((0, 3)), np.zeros((0, 3))
+        orad, ogain = np.zeros(0), np.zeros(0)
     wps = np.ascontiguousarray(problem.waypoints_m, dtype=np.float64)
     informed = np.ascontiguousarray(problem.informed, dtype=np.bool_)
     threads = numba.get_num_threads() if threads is None else max(1, int(threads))
@@ -865,7 +912,7 @@ def simulate_fast(
             vstart, vitems, built = _run(
                 x, informed, wps, float(problem.switch_radius_m), p, idx, float(dt), n_steps,
                 s0, s1, steps, istate, fstate, wp_times, logs_x, logs_c, logs_t, logs_wp,
-                direct, nchunk, par, skin, vstart, vitems, Rb, built,
+                direct, nchunk, par, skin, vstart, vitems, Rb, built, obs0, obsv, orad, ogain,
             )  # fmt: skip
             cores.record(par, s1 - s0, time.perf_counter() - t0, probe)
             par_steps += (s1 - s0) if par else 0
@@ -875,8 +922,9 @@ def simulate_fast(
     finally:
         numba.set_num_threads(prev)
 
+    traj_t = steps.astype(np.float64) * float(dt)
     traj = Trajectory(
-        t=steps.astype(np.float64) * float(dt),
+        t=traj_t,
         R=logs_x[:, :, 0:3].copy(),
         T=logs_x[:, :, 3:6].copy(),
         N=logs_x[:, :, 6:9].copy(),
@@ -903,6 +951,8 @@ def simulate_fast(
         max_abs_a_step=float(fstate[1]),
         max_abs_r_step=float(fstate[2]),
         max_abs_q_step=float(fstate[3]),
+        obstacles_R=(obs0[None] + traj_t[:, None, None] * obsv[None]) if obs0.shape[0] else None,
+        obstacle_radius_m=orad.copy() if obs0.shape[0] else None,
     )
     traj.extra["parallel_step_fraction"] = par_steps / (n_steps + 1)
     traj.extra["verlet_builds"] = int(istate[2])  # 0: all pairs checked directly
@@ -1211,6 +1261,9 @@ def kernel_controls(
     pairs: graph.Pairs | None = None,
     neighbour_method: Literal["auto", "direct", "tree", "dense"] = "auto",
     obstacles_m: Array | None = None,
+    *,
+    obstacle_radius_m: Array | None = None,
+    obstacle_gain: Array | None = None,
 ) -> Controls:
     """:func:`swarm_guidance.control.compute_controls` through the compiled kernel.
 
@@ -1218,7 +1271,8 @@ def kernel_controls(
     (n_pairs, 2) sorted, degree (n,)); for the guidance service's per-tick computation.
     ``neighbour_method`` is accepted for compatibility: every method gives the same pairs.
     ``obstacles_m``: None or (m, 3) positions, ENU m, of aircraft not under command, repelling
-    only, as in compute_controls (rows with a non-finite coordinate are ignored).
+    only, as in compute_controls (rows with a non-finite coordinate are ignored), with their
+    radii and gains (default 0 and 1).
     """
     if neighbour_method not in ("auto", "direct", "tree", "dense"):
         raise ValueError(f"unknown neighbour method {neighbour_method!r}")
@@ -1236,9 +1290,9 @@ def kernel_controls(
     _given_pairs(x, p, np.ascontiguousarray(pairs, dtype=np.int64), acc)
     _agents(x, acc, target, inf, p, idx, gain_table(n), ctrl, terms, deg)
     if obstacles_m is not None:
-        obs = finite_obstacles(obstacles_m)
+        obs, orad, ogain = obstacle_set(obstacles_m, obstacle_radius_m, obstacle_gain)
         if obs.shape[0] > 0:
-            _obstacles(x, obs, p, idx, deg, ctrl, terms)
+            _obstacles(x, obs, orad, ogain, p, idx, deg, ctrl, terms)
     return Controls(
         a=ctrl[:, 0].copy(), r=ctrl[:, 1].copy(), q=ctrl[:, 2].copy(),
         terms_a=terms[:, 0].copy(), terms_r=terms[:, 1].copy(), terms_q=terms[:, 2].copy(),

@@ -118,18 +118,56 @@ class Extensions:
         -k_alt_i sum_j (z_i - z_j), added to the pitch consensus term (§10.4, 3D only);
         scaled by the gain function like the other consensus gains.
     min_speed: a minimum (stall) speed: below it a negative acceleration is not applied (§10.5).
+    knn: consider only the ``knn`` nearest neighbours within r_sen (0: all of them); the
+        graph becomes directed (§10.3, docs/future-work.md).
+    shrink_to_m, shrink_time_s: a software sensing radius that shrinks from r_sen towards
+        ``shrink_to_m`` as r_end + (r_sen - r_end) exp(-t / shrink_time_s) (§10.3; 0: off).
+    blend_rate, blend_steps, blend_time_s: after a change of its neighbourhood an agent blends
+        from an extrapolation of its previous control into the new one with weight
+        exp(-blend_rate tau) for tau < blend_time_s (λ, k, δ_d of §10.1; the extrapolation's
+        slope is taken over the last ``blend_steps`` steps). Off while blend_time_s is 0.
     """
 
     smooth_band_m: float = 0.0
     apf_deadband_m: float = 0.0
     altitude_gain: float = 0.0
     min_speed: float = 0.0
+    knn: float = 0.0
+    shrink_to_m: float = 0.0
+    shrink_time_s: float = 0.0
+    blend_rate: float = 0.0
+    blend_steps: float = 1.0
+    blend_time_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ParameterError(f"extensions.{name} must be a finite number >= 0, got {value}")
+        for name in ("knn", "blend_steps"):
+            value = getattr(self, name)
+            if value != int(value):
+                raise ParameterError(f"extensions.{name} must be a whole number, got {value}")
+        if self.blend_steps < 1:
+            raise ParameterError(f"extensions.blend_steps must be >= 1, got {self.blend_steps}")
+        if (self.shrink_to_m > 0) != (self.shrink_time_s > 0):
+            raise ParameterError(
+                "extensions.shrink_to_m and extensions.shrink_time_s go together: give both "
+                f"or neither, got {self.shrink_to_m} and {self.shrink_time_s}"
+            )
+        if self.blend_rate > 0 and self.blend_time_s == 0:
+            raise ParameterError("extensions.blend_rate needs extensions.blend_time_s > 0")
+
+    @property
+    def blending(self) -> bool:
+        """The blend of §10.1 is on."""
+        return self.blend_time_s > 0
+
+    def software_radius(self, r_sen: float, t: float) -> float:
+        """The software sensing radius at time t, m: r_sen unless shrinking is on."""
+        if self.shrink_to_m <= 0:
+            return r_sen
+        return self.shrink_to_m + (r_sen - self.shrink_to_m) * math.exp(-t / self.shrink_time_s)
 
     @property
     def active(self) -> bool:
@@ -151,6 +189,11 @@ class ControllerParams:
             raise ParameterError(f"model must be '2d' or '3d', got {self.model!r}")
         if self.extensions.smooth_band_m >= self.agent.sensing_range:
             raise ParameterError("extensions.smooth_band_m must be less than the sensing range")
+        ext = self.extensions
+        if ext.shrink_to_m >= self.agent.sensing_range:
+            raise ParameterError("extensions.shrink_to_m must be less than the sensing range")
+        if 0 < ext.shrink_to_m <= ext.smooth_band_m:
+            raise ParameterError("extensions.shrink_to_m must exceed extensions.smooth_band_m")
 
     @property
     def apf_b(self) -> float:

@@ -29,15 +29,24 @@ def choose_engine(sc: Scenario, engine: str = "auto") -> str:
     """``kernel`` (compiled, fast) or ``reference`` (the readable numpy law).
 
     ``auto`` takes the kernel unless the scenario asks for what only the reference has: the
-    docs/design/law.md §10 extensions, or the dense law kept as a baseline.
+    spec §10 extensions of the law, sensing noise or delay, agents joining or leaving, or the
+    dense law kept as a baseline. Obstacles the kernel carries.
     """
     if engine not in ENGINES:
         raise ValueError(f"unknown engine {engine!r}; expected one of {ENGINES}")
-    needs_reference = sc.params.extensions.active or sc.neighbour_method == "dense"
+    pr = sc.problem()
+    needs_reference = (
+        sc.params.extensions.active
+        or sc.neighbour_method == "dense"
+        or pr.sensing.active
+        or bool(pr.events)
+        or (pr.present is not None and not bool(pr.present.all()))
+    )
     if engine == "kernel" and needs_reference:
         raise ValueError(
-            "the compiled kernel implements the thesis law only; use --engine reference for "
-            "scenarios with [extensions] or neighbour_method = 'dense'"
+            "the compiled kernel implements the thesis law (with obstacles) only; use "
+            "--engine reference for scenarios with [extensions], [sensing], [[events]] or "
+            "neighbour_method = 'dense'"
         )
     if engine == "auto":
         return "reference" if needs_reference else "kernel"

@@ -11,6 +11,7 @@ import math
 import tomllib
 import warnings
 from dataclasses import dataclass, fields
+from dataclasses import field as dc_field
 from pathlib import Path
 from typing import Any
 
@@ -27,12 +28,13 @@ from swarm_guidance.params import (
     Gains,
     Saturation,
 )
-from swarm_guidance.simulate import Problem
+from swarm_guidance.simulate import Event, Obstacles, Problem, Sensing
 from swarm_guidance.state import SwarmState, frame_from_heading
 
 TOP_KEYS = {
     "name", "description", "model", "dt", "duration", "log_every", "neighbour_method",
     "agent", "gains", "saturation", "mission", "initial", "agents", "extensions",
+    "obstacles", "sensing", "events",
 }  # fmt: skip
 
 
@@ -43,6 +45,10 @@ class Scenario:
     informed: (n_agents,) bool.  waypoints_m: (n_waypoints, 3) ENU m about the origin.
     origin: geodetic (lat_deg, lon_deg, alt_m) of the ENU origin when the mission came from a
     mission file, else None.
+    obstacles, sensing, events, present: the options of spec §10.5 (``[[obstacles]]``,
+    ``[sensing]``, ``[[events]]``; see :mod:`swarm_guidance.simulate`). With events, the
+    agents that only join in flight are slots after the initial ones: ``initial`` holds
+    their state at their first join and ``present`` (n_agents,) says who flies at t = 0.
     """
 
     name: str
@@ -59,6 +65,10 @@ class Scenario:
     description: str = ""
     origin: tuple[float, float, float] | None = None
     source: Path | None = None
+    obstacles: Obstacles | None = None
+    sensing: Sensing = dc_field(default_factory=Sensing)
+    events: tuple[Event, ...] = ()
+    present: NDArray[np.bool_] | None = None
 
     @property
     def agent(self) -> AgentParams:
@@ -79,6 +89,10 @@ class Scenario:
             waypoints_m=self.waypoints_m,
             switch_radius_m=self.switch_radius_m,
             neighbour_method=self.neighbour_method,
+            obstacles=self.obstacles,
+            sensing=self.sensing,
+            events=self.events,
+            present=self.present,
         )
 
 
@@ -200,11 +214,170 @@ def scenario_from_dict(data: dict[str, Any], source: Path | None = None) -> Scen
     desc = data.get("description", "")
     if not isinstance(desc, str):
         raise ctx.err("description", f"expected a string, got {desc!r}")
+    plane_z = float(initial.R[0, 2]) if model == "2d" else None
+    obstacles = _obstacles(ctx, data["obstacles"], model, plane_z) if "obstacles" in data else None
+    sensing = _sensing(ctx, ctx.table(data, "sensing"), dt) if "sensing" in data else Sensing()
+    events: tuple[Event, ...] = ()
+    present = None
+    if "events" in data:
+        events, initial, informed, present = _events(
+            ctx, data["events"], initial, informed, agent, model, plane_z, duration
+        )
     return Scenario(
         name=name, model=model, dt=dt, duration=duration, log_every=log_every, params=params,
         initial=initial, informed=informed, waypoints_m=waypoints, switch_radius_m=switch_radius,
         neighbour_method=method, description=desc, origin=origin, source=source,
+        obstacles=obstacles, sensing=sensing, events=events, present=present,
     )  # fmt: skip
+
+
+def _point(ctx: _Ctx, value: Any, field: str, model: str, plane_z: float | None) -> list[float]:
+    """[x, y] (2D: at the agents' altitude) or [x, y, z] (3D), ENU m."""
+    if model == "2d":
+        if isinstance(value, list) and len(value) == 3:
+            xyz = ctx.numbers(value, field, 3)
+            if plane_z is not None and xyz[2] != plane_z:
+                raise ctx.err(field, f"a 2d scenario has everything at z = {plane_z}, got "
+                                     f"{xyz[2]}")  # fmt: skip
+            return xyz
+        xy = ctx.numbers(value, field, 2)
+        return [*xy, plane_z or 0.0]
+    return ctx.numbers(value, field, 3)
+
+
+def _obstacles(ctx: _Ctx, raw: Any, model: str, plane_z: float | None) -> Obstacles:
+    """[[obstacles]]: position, optional velocity (m/s, default still), radius (m, default 0:
+    a point, as an aircraft), gain (default 1)."""
+    if not isinstance(raw, list):
+        raise ctx.err("obstacles", "expected one or more [[obstacles]] tables")
+    pos, vel, rad, gain = [], [], [], []
+    for k, o in enumerate(raw):
+        f = f"obstacles[{k}]"
+        if not isinstance(o, dict):
+            raise ctx.err(f, f"expected a table, got {o!r}")
+        ctx.unknown(o, {"position", "velocity", "radius", "gain"}, f)
+        if "position" not in o:
+            raise ctx.err(f"{f}.position", "required")
+        pos.append(_point(ctx, o["position"], f"{f}.position", model, plane_z))
+        v = _point(ctx, o.get("velocity", [0.0] * (2 if model == "2d" else 3)), f"{f}.velocity",
+                   model, 0.0)  # fmt: skip
+        vel.append(v)
+        r = ctx.number(o.get("radius", 0.0), f"{f}.radius")
+        if r < 0:
+            raise ctx.err(f"{f}.radius", f"expected a number >= 0, got {r}")
+        g = ctx.number(o.get("gain", 1.0), f"{f}.gain")
+        if g < 0:
+            raise ctx.err(f"{f}.gain", f"expected a number >= 0, got {g}")
+        rad.append(r)
+        gain.append(g)
+    if not pos:
+        return Obstacles(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0), np.zeros(0))
+    return Obstacles(np.asarray(pos, float), np.asarray(vel, float), np.asarray(rad, float),
+                     np.asarray(gain, float))  # fmt: skip
+
+
+def _sensing(ctx: _Ctx, t: dict[str, Any], dt: float) -> Sensing:
+    """[sensing]: position_noise_m, velocity_noise_mps, delay_s (a multiple of dt), seed."""
+    ctx.unknown(t, {"position_noise_m", "velocity_noise_mps", "delay_s", "seed"}, "sensing")
+    kw: dict[str, Any] = {}
+    for key in ("position_noise_m", "velocity_noise_mps", "delay_s"):
+        if key in t:
+            v = ctx.number(t[key], f"sensing.{key}")
+            if v < 0:
+                raise ctx.err(f"sensing.{key}", f"expected a number >= 0, got {v}")
+            kw[key] = v
+    if "seed" in t:
+        kw["seed"] = ctx.integer(t["seed"], "sensing.seed")
+    sensing = Sensing(**kw)
+    try:
+        sensing.delay_steps(dt)
+    except ValueError:
+        raise ctx.err("sensing.delay_s", f"expected a multiple of dt = {dt} s, got "
+                                         f"{sensing.delay_s}") from None  # fmt: skip
+    return sensing
+
+
+def _events(
+    ctx: _Ctx, raw: Any, initial: SwarmState, informed: NDArray[np.bool_], agent: AgentParams,
+    model: str, plane_z: float | None, duration: float,
+) -> tuple[tuple[Event, ...], SwarmState, NDArray[np.bool_], NDArray[np.bool_]]:  # fmt: skip
+    """[[events]]: time (s), kind ("join" | "leave"), agent (1-based); a join also gives
+    position, heading_deg, pitch_deg, speed and, for an agent new to the run, informed.
+    Agents new to the run take the numbers after the initial ones, in order."""
+    if not isinstance(raw, list):
+        raise ctx.err("events", "expected one or more [[events]] tables")
+    n0 = initial.n_agents
+    parsed = []
+    for k, e in enumerate(raw):
+        f = f"events[{k}]"
+        if not isinstance(e, dict):
+            raise ctx.err(f, f"expected a table, got {e!r}")
+        allowed = {"time", "kind", "agent", "position", "heading_deg", "pitch_deg", "speed",
+                   "informed"}  # fmt: skip
+        ctx.unknown(e, allowed, f)
+        for key in ("time", "kind", "agent"):
+            if key not in e:
+                raise ctx.err(f"{f}.{key}", "required")
+        t = ctx.number(e["time"], f"{f}.time")
+        if not 0.0 <= t <= duration:
+            raise ctx.err(f"{f}.time", f"expected a time in [0, {duration}] s, got {t}")
+        kind = e["kind"]
+        if kind not in ("join", "leave"):
+            raise ctx.err(f"{f}.kind", f"expected 'join' or 'leave', got {kind!r}")
+        a = ctx.integer(e["agent"], f"{f}.agent", minimum=1)
+        if kind == "leave":
+            extra = sorted(set(e) - {"time", "kind", "agent"})
+            if extra:
+                raise ctx.err(f"{f}.{extra[0]}", "a leave event takes only time, kind, agent")
+        parsed.append((t, k, kind, a, e, f))
+    parsed.sort(key=lambda x: (x[0], x[1]))
+    here = [True] * n0
+    rows: list[SwarmState] = []
+    new_informed: list[bool] = []
+    events = []
+    for t, _k, kind, a, e, f in parsed:
+        slot = a - 1
+        if slot > len(here):
+            raise ctx.err(f"{f}.agent", f"agent {a} does not exist: new agents take the "
+                                        f"numbers after {len(here)}, in order")  # fmt: skip
+        if kind == "leave":
+            if slot == len(here) or not here[slot]:
+                raise ctx.err(f"{f}.agent", f"agent {a} is not in the air at t = {t} s")
+            here[slot] = False
+            events.append(Event(t, "leave", slot))
+            continue
+        if slot < len(here) and here[slot]:
+            raise ctx.err(f"{f}.agent", f"agent {a} is already in the air at t = {t} s")
+        if "position" not in e:
+            raise ctx.err(f"{f}.position", "required for a join")
+        pos = _point(ctx, e["position"], f"{f}.position", model, plane_z)
+        hdg = ctx.number(e.get("heading_deg", 0.0), f"{f}.heading_deg")
+        pit = ctx.number(e.get("pitch_deg", 0.0), f"{f}.pitch_deg")
+        if not -90.0 < pit < 90.0 or (model == "2d" and pit != 0.0):
+            raise ctx.err(f"{f}.pitch_deg", "expected a value in (-90, 90), 0 in 2d")
+        spd = ctx.number(e.get("speed", agent.cruise_speed), f"{f}.speed", positive=True)
+        T, N, B = frame_from_heading(np.deg2rad([hdg]), np.deg2rad([pit]))
+        st = SwarmState(np.asarray([pos], float), T, N, B, np.asarray([spd]))
+        inf = e.get("informed", None)
+        if slot == len(here):  # a new agent
+            if inf is not None and not isinstance(inf, bool):
+                raise ctx.err(f"{f}.informed", f"expected true or false, got {inf!r}")
+            here.append(True)
+            rows.append(st)
+            new_informed.append(bool(inf))
+        else:
+            if inf is not None:
+                raise ctx.err(f"{f}.informed", "only an agent new to the run says whether it "
+                                               "is informed")  # fmt: skip
+            here[slot] = True
+        events.append(Event(t, "join", slot, st))
+    if rows:
+        x = np.concatenate([initial.stacked()] + [r.stacked() for r in rows])
+        initial = SwarmState.from_stacked(x.copy())
+        informed = np.concatenate([informed, np.asarray(new_informed, dtype=bool)])
+    present = np.zeros(initial.n_agents, dtype=bool)
+    present[:n0] = True
+    return tuple(events), initial, informed, present
 
 
 def _check_apf(ctx: _Ctx, agent: AgentParams, gains: Gains) -> None:
