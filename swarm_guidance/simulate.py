@@ -84,6 +84,15 @@ class Sensing:
     def active(self) -> bool:
         return self.position_noise_m > 0 or self.velocity_noise_mps > 0 or self.delay_s > 0
 
+    def draw(self, rng: np.random.Generator, n_agents: int, model: str) -> tuple[Array, Array]:
+        """One step's noise: position (n, 3) m and velocity (n, 3) m/s, zero in z in 2D."""
+        dim = 2 if model == "2d" else 3
+        e_p = np.zeros((n_agents, 3))
+        e_v = np.zeros((n_agents, 3))
+        e_p[:, :dim] = rng.standard_normal((n_agents, dim)) * self.position_noise_m
+        e_v[:, :dim] = rng.standard_normal((n_agents, dim)) * self.velocity_noise_mps
+        return e_p, e_v
+
     def delay_steps(self, dt: float) -> int:
         """The delay in steps; ValueError unless it is a whole number of steps dt."""
         d = self.delay_s / dt
@@ -374,10 +383,7 @@ class _Law:
             self.buffer.append(state.stacked().copy())
             if len(self.buffer) > self.delay + 1:
                 self.buffer.pop(0)
-            sp, sv = self.sensing.position_noise_m, self.sensing.velocity_noise_mps
-            dim = 2 if self.params.model == "2d" else 3
-            self.noise_p[:, :dim] = self.rng.standard_normal((self.n, dim)) * sp
-            self.noise_v[:, :dim] = self.rng.standard_normal((self.n, dim)) * sv
+            self.noise_p, self.noise_v = self.sensing.draw(self.rng, self.n, self.params.model)
 
     def end_step(self, applied: Controls) -> None:
         if self.blending:
@@ -389,14 +395,10 @@ class _Law:
     # -- evaluation
 
     def _sensed(self, state: SwarmState) -> SwarmState:
-        base = state.stacked() if self.delay == 0 else self.buffer[0]
-        if self.delay > 0 and len(self.buffer) < self.delay + 1:
-            base = self.buffer[0]  # before the first delayed sample: the earliest known
-        R = base[:, 0:3] + self.noise_p
-        v = base[:, 12:13] * base[:, 3:6] + self.noise_v
-        u = np.sqrt(np.einsum("ij,ij->i", v, v))
-        T = v / np.where(u > 0, u, 1.0)[:, None]
-        return SwarmState(R, T, base[:, 6:9], base[:, 9:12], u)
+        # Delayed: the oldest of the last delay + 1 step starts, which is the state delay
+        # steps ago once there are that many, and the earliest known before.
+        base = state if self.delay == 0 else SwarmState.from_stacked(self.buffer[0])
+        return sensed_state(base, self.noise_p, self.noise_v)
 
     def controls(self, state: SwarmState, h: float, target: Array) -> tuple[Controls, Any]:
         """Applied controls of every agent (zero for absent ones) at the stage time t + h,
@@ -476,6 +478,17 @@ class _Law:
             changed[(diff // self.n).astype(np.intp)] = True
         self.prev_keys = keys
         return changed & self.present & self.prev_present
+
+
+def sensed_state(state: SwarmState, noise_p: Array, noise_v: Array) -> SwarmState:
+    """Neighbours as sensed (spec §10.5): positions R + noise_p; velocities u T + noise_v,
+    whence the sensed speed |u T + noise_v| and direction. Shapes (n, 3); N and B are kept
+    (the law does not use a neighbour's)."""
+    R = state.R + noise_p
+    v = state.u[:, None] * state.T + noise_v
+    u = np.sqrt(np.einsum("ij,ij->i", v, v))
+    T = v / np.where(u > 0, u, 1.0)[:, None]
+    return SwarmState(R, T, state.N, state.B, u)
 
 
 def _subset(state: SwarmState, idx: NDArray[np.intp]) -> SwarmState:
