@@ -579,7 +579,9 @@ def simulate(
     law = _Law(problem, initial, dt)
     events: dict[int, list[Event]] = {}
     for ev in sorted(problem.events, key=lambda e: e.time_s):
-        events.setdefault(min(math.ceil(ev.time_s / dt - 1e-9), n_steps), []).append(ev)
+        at = math.ceil(ev.time_s / dt - 1e-9)
+        if at <= n_steps:  # events after the end (a shortened run) do not happen
+            events.setdefault(at, []).append(ev)
     obstacles = problem.obstacles if problem.obstacles is not None else None
     if obstacles is not None and obstacles.count == 0:
         obstacles = None
