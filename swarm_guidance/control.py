@@ -1,11 +1,11 @@
-"""The swarm control law (controller spec §3): forward acceleration a, yaw rate r, pitch rate q.
+"""The swarm control law (docs/design/law.md §3): forward acceleration a, yaw rate r, pitch rate q.
 
 One code path: the simulator integrates :func:`compute_controls` and the guidance service calls
 the same function on live telemetry. The implementation works on the edge list of the sensing
 graph, O(n k); :func:`control_terms_dense` is a plain dense O(n^2) evaluation of the same law,
 kept as an independent check and as the benchmark baseline.
 
-Obstacles (spec §10.5): aircraft that are not under the swarm's command, given as positions
+Obstacles (law.md §10.5): aircraft that are not under the swarm's command, given as positions
 only. A guided agent is repelled by every obstacle within its sensing radius (the same exact
 test as the graph) through the repulsive part of the APF, min(g(r_io), 0) Rhat_io, but neither
 attracted to it nor aligned with its speed or heading. That part of the APF term gets the gain
@@ -65,7 +65,7 @@ class Controls:
 
 
 def gain_scale(degree: Array, n_agents: int) -> Array:
-    """Gain function factor (spec §3): k_i = k / (N - 1) * (1 - L_ii / (N + 1)). (n,) -> (n,)."""
+    """Gain function factor (law.md §3): k_i = k / (N - 1) * (1 - L_ii / (N + 1)). (n,) -> (n,)."""
     if n_agents < 2:
         return np.zeros_like(degree)
     return (1.0 - degree / (n_agents + 1.0)) / (n_agents - 1.0)
@@ -259,7 +259,7 @@ def control_terms_directed(
 ) -> tuple[Array, Array, Array, Array]:
     """The law over a directed neighbour relation: j in N_i for each edge (i, j) of ``edges``
     ((E, 2), sorted), agent i using its own state from ``state`` and its neighbours' from
-    ``sensed`` (both n_agents; sensed may be delayed and noisy, spec §10.5). L_ii is the number
+    ``sensed`` (both n_agents; sensed may be delayed and noisy, law.md §10.5). L_ii is the number
     of neighbours agent i considers (its out-degree). With sensed = state and the edges of an
     undirected graph in both directions it is :func:`control_terms` to rounding.
 
@@ -345,7 +345,7 @@ def compute_controls(
     obstacle_gain: Array | None = None,
     sensed: SwarmState | None = None,
 ) -> Controls:
-    """Evaluate the control law with saturation for every agent (spec §3 and §5).
+    """Evaluate the control law with saturation for every agent (law.md §3 and §5).
 
     state: n_agents guided agents; target_m: (3,) current waypoint, ENU m; informed:
     (n_agents,) bool. If ``pairs`` is not given, the sensing graph is computed from
@@ -357,7 +357,7 @@ def compute_controls(
     ``obstacle_radius_m``, ``obstacle_gain``: (m,) or scalars, default 0 and 1 (module
     docstring).
 
-    ``sensed``: the neighbours' states as the agents sense them (noisy, delayed: spec §10.5),
+    ``sensed``: the neighbours' states as the agents sense them (noisy, delayed: law.md §10.5),
     n_agents like ``state``; with it, or with ``params.extensions.knn``, the law runs over the
     directed relation of :func:`graph.directed_edges` (:func:`control_terms_directed`), and
     ``pairs`` holds its symmetrised pairs (an edge either way), ``degree`` the out-degree.

@@ -1,4 +1,4 @@
-"""The sensing-radius graph (controller spec §2).
+"""The sensing-radius graph (docs/design/law.md §2).
 
 N_i = { j != i : ||R_i - R_j|| <= r_sen }. The relation is evaluated everywhere with the same
 arithmetic, ``dx*dx + dy*dy + dz*dz <= r_sen*r_sen``, so the fast (KD-tree) search and the
@@ -79,7 +79,7 @@ def neighbour_pairs(R: NDArray[np.float64], r_sen: float, method: str = "auto") 
 def directed_edges(
     R: NDArray[np.float64], R_seen: NDArray[np.float64], r_sen: float, knn: int = 0
 ) -> Edges:
-    """The directed neighbour relation of spec §10.3 / §10.5: edge (i, j) when agent i sees
+    """The directed neighbour relation of law.md §10.3 / §10.5: edge (i, j) when agent i sees
     j != i within r_sen, ``||R_i - R_seen_j||^2 <= r_sen^2`` (the exact test of the graph),
     and, if ``knn`` > 0, j is among the ``knn`` nearest of those (equal distances: lower j
     first). R: (n, 3) the agents' own positions, R_seen: (n, 3) their positions as sensed

@@ -11,8 +11,8 @@ per step:
   displacement (pair distances do not change when the whole swarm translates). At every RK4
   stage each listed pair is put to the exact test ``dx*dx + dy*dy + dz*dz <= r_sen*r_sen``, so
   the neighbour set is the reference's bit for bit; memory is O(n k);
-* the four terms of a, r, q (spec §3) with the gain function, and every saturation scheme
-  (spec §5);
+* the four terms of a, r, q (law.md §3) with the gain function, and every saturation scheme
+  (law.md §5);
 * RK4 with controls re-evaluated at each stage, Gram-Schmidt after each step, the waypoint rule
   of :func:`mission.sequencing.advance_waypoint` after each step, per-step extremes, and logging
   every ``log_every`` steps into preallocated arrays.
@@ -104,18 +104,18 @@ _ACC = 8
 
 def check_supported(params: ControllerParams) -> None:
     """Raise ValueError if the parameters ask for what only the reference law implements
-    (the spec §10 extensions): the kernel computes the thesis law."""
+    (the law.md §10 extensions): the kernel computes the thesis law."""
     ext = getattr(params, "extensions", None)
     if ext is not None and getattr(ext, "active", False):
         raise ValueError(
             "the compiled kernel implements the thesis law only: these parameters switch on "
-            "spec §10 extensions; use the reference simulator"
+            "the extensions of docs/design/law.md §10; use the reference simulator"
         )
 
 
 def check_problem(problem: Problem) -> None:
     """Raise ValueError if the problem asks for what only the reference simulator does:
-    sensing noise or delay, agents joining or leaving (spec §10.5). Obstacles the kernel
+    sensing noise or delay, agents joining or leaving (law.md §10.5). Obstacles the kernel
     carries."""
     why = []
     if problem.sensing.active:
@@ -131,7 +131,7 @@ def check_problem(problem: Problem) -> None:
 
 @functools.lru_cache(maxsize=64)
 def pack_params(params: ControllerParams) -> tuple[Array, NDArray[np.int64]]:
-    """The controller parameters as arrays for the kernel (the thesis law: spec §10 extensions
+    """The controller parameters as arrays for the kernel (the thesis law: law.md §10 extensions
     are refused, see :func:`check_supported`).
 
     Returns p (N_PARAMS,) float64 (gains, APF a b c r0, r_sen, u_crs, limits, 3D flag, scheme
@@ -333,7 +333,7 @@ def _clip(v: float, lim: float) -> float:
 def _saturate(
     t0: float, t1: float, t2: float, t3: float, lim: float, p: Array, idx: NDArray[np.int64]
 ) -> float:
-    """One control from its four terms and its limit lim (spec §5; saturation.py)."""
+    """One control from its four terms and its limit lim (law.md §5; saturation.py)."""
     scheme = p[P_SCHEME]
     if scheme == 0.0:
         return t0 + t1 + t2 + t3
@@ -360,7 +360,7 @@ def _saturate(
 
 @njit(cache=True, error_model="numpy")
 def gain_table(n: int) -> Array:
-    """The gain function factor (spec §3) for every possible degree: (n,), entry d is
+    """The gain function factor (law.md §3) for every possible degree: (n,), entry d is
     (1 - d / (N + 1)) / (N - 1), computed as control.gain_scale does (zeros if n < 2)."""
     tab = np.zeros(max(n, 1))
     if n >= 2:
@@ -384,7 +384,7 @@ def _agent_range(
     terms: Array,
     deg_out: Array,
 ) -> None:
-    """Terms and saturated controls of agents i0..i1-1 (spec §3): ctrl[i] = (a, r, q),
+    """Terms and saturated controls of agents i0..i1-1 (law.md §3): ctrl[i] = (a, r, q),
     terms[i] (3, 4) in the order consensus, apf, target, damping; deg_out[i] = L_ii.
 
     acc: (n_chunks, n, 8) pair sums, added over the chunks here; gains: gain_table(n).

@@ -1,4 +1,5 @@
-"""Static parameters of the swarm: agent limits, gains and saturation (controller spec §3, §5, §7).
+"""Static parameters of the swarm: agent limits, gains and saturation (docs/design/law.md §3,
+§5, §7).
 
 All parameters are frozen dataclasses; they never change during a run. Dynamic state lives in
 :class:`swarm_guidance.state.SwarmState`.
@@ -20,7 +21,7 @@ SCHEMES = ("none", "post", "pre", "progressive")
 
 @dataclass(frozen=True)
 class AgentParams:
-    """Physical parameters and performance limits of one agent type (spec §7)."""
+    """Physical parameters and performance limits of one agent type (law.md §7)."""
 
     wingspan: float = 2.0  # r0, m
     sensing_range: float = 150.0  # r_sen, m
@@ -44,7 +45,7 @@ class AgentParams:
 
 @dataclass(frozen=True)
 class Gains:
-    """Controller gains (spec §3, §9). ``b`` of the APF is derived, see :func:`apf_b`."""
+    """Controller gains (law.md §3, §9). ``b`` of the APF is derived, see :func:`apf_b`."""
 
     kc1: float = 5.0
     kp1: float = 0.1
@@ -70,7 +71,7 @@ class Gains:
 
 @dataclass(frozen=True)
 class Saturation:
-    """Control saturation scheme (spec §5).
+    """Control saturation scheme (law.md §5).
 
     shares: fraction of each limit given to each term by ``pre`` (order of :data:`TERMS`).
     priority: order in which ``pre`` clips terms and hands unused share on.
@@ -107,7 +108,7 @@ class Saturation:
 
 @dataclass(frozen=True)
 class Extensions:
-    """Remedies for weaknesses the thesis leaves open (controller spec §10); all off by default,
+    """Remedies for weaknesses the thesis leaves open (docs/design/law.md §10); all off by default,
     so the reference runs stay the thesis's.
 
     smooth_band_m: neighbour weights fall smoothly (raised cosine) from 1 to 0 over the last
@@ -207,5 +208,6 @@ class ControllerParams:
 
 
 def apf_b(a: float, c: float, r0: float, r_sep: float) -> float:
-    """APF repulsion coefficient fixed by g(r_sep) = 0: b = a exp((r_sep - r0)^2 / c) (spec §3)."""
+    """APF repulsion coefficient fixed by g(r_sep) = 0: b = a exp((r_sep - r0)^2 / c) (law.md
+    §3)."""
     return a * math.exp((r_sep - r0) ** 2 / c)

@@ -29,7 +29,7 @@ def choose_engine(sc: Scenario, engine: str = "auto") -> str:
     """``kernel`` (compiled, fast) or ``reference`` (the readable numpy law).
 
     ``auto`` takes the kernel unless the scenario asks for what only the reference has: the
-    spec §10 extensions of the law, sensing noise or delay, agents joining or leaving, or the
+    law.md §10 extensions of the law, sensing noise or delay, agents joining or leaving, or the
     dense law kept as a baseline. Obstacles the kernel carries.
     """
     if engine not in ENGINES:

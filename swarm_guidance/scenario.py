@@ -45,7 +45,7 @@ class Scenario:
     informed: (n_agents,) bool.  waypoints_m: (n_waypoints, 3) ENU m about the origin.
     origin: geodetic (lat_deg, lon_deg, alt_m) of the ENU origin when the mission came from a
     mission file, else None.
-    obstacles, sensing, events, present: the options of spec §10.5 (``[[obstacles]]``,
+    obstacles, sensing, events, present: the options of law.md §10.5 (``[[obstacles]]``,
     ``[sensing]``, ``[[events]]``; see :mod:`swarm_guidance.simulate`). With events, the
     agents that only join in flight are slots after the initial ones: ``initial`` holds
     their state at their first join and ``present`` (n_agents,) says who flies at t = 0.
