@@ -1,4 +1,5 @@
-"""`swarm-guidance view RUN_DIR`: the operator's page on a recorded run."""
+"""`swarm-guidance view RUN_DIR`: the operator's page on a recorded run; `swarm-guidance
+rerun RUN_DIR`: the run as a Rerun recording."""
 
 from __future__ import annotations
 
@@ -43,6 +44,16 @@ def _view(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rerun(args: argparse.Namespace) -> int:
+    from swarm_guidance.rerun_export import write_rrd
+    from swarm_guidance.view.recorded import RecordedRun
+
+    run = RecordedRun.load(Path(args.run), sensing_range_m=args.sensing_range)
+    path = write_rrd(run, args.output or run.path / "run.rrd", every=args.every)
+    print(f"wrote {path} (open it with: rerun {path})")
+    return 0
+
+
 def register(sub: Any) -> None:
     v = sub.add_parser("view", help="the operator's page (plan view, charts, vehicle table) "
                                     "on a recorded run, with a time slider")  # fmt: skip
@@ -56,3 +67,12 @@ def register(sub: Any) -> None:
     v.add_argument("--open", action="store_true", help="open the page in a browser")
     v.add_argument("--duration", type=float, help=argparse.SUPPRESS)  # tests: stop after S
     v.set_defaults(func=_view)
+
+    r = sub.add_parser("rerun", help="export a recorded run as a Rerun recording (.rrd) for "
+                                     "its 3D viewer (needs the rerun extra)")  # fmt: skip
+    r.add_argument("run", help="a folder written by simulate, fly or serve")
+    r.add_argument("--output", help="output file (default RUN/run.rrd)")
+    r.add_argument("--every", type=int, default=1, help="write every k-th sample")
+    r.add_argument("--sensing-range", type=float, metavar="M",
+                   help="sensing range for the graph's edges (default: the run's)")
+    r.set_defaults(func=_rerun)
