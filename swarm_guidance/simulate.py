@@ -1,10 +1,10 @@
 """The kinematic swarm simulator: fixed-step classical RK4 over the control law.
 
 The sensing graph and the controls (with saturation) are re-evaluated at every RK4 stage, the
-frames are re-orthonormalised after every step, and the waypoint-switching rule (spec §8,
+frames are re-orthonormalised after every step, and the waypoint-switching rule (law.md §8,
 :func:`mission.advance_waypoint`) is applied after every step.
 
-The options of spec §10 that live in the simulation rather than in the law (docs/future-work.md),
+The options of law.md §10 that live in the simulation rather than in the law (docs/future-work.md),
 each off unless the problem asks for it:
 
 * obstacles (:class:`Obstacles`), static or moving at constant velocity, at their position of
@@ -48,7 +48,7 @@ Array = NDArray[np.float64]
 
 @dataclass(frozen=True)
 class Obstacles:
-    """Obstacles of a run (spec §10.5): m bodies moving at constant velocity, repelling.
+    """Obstacles of a run (law.md §10.5): m bodies moving at constant velocity, repelling.
 
     position_m: (m, 3) at t = 0, ENU m; velocity_mps: (m, 3), m/s; radius_m: (m,) m; gain:
     (m,) (see :mod:`swarm_guidance.control`).
@@ -70,7 +70,7 @@ class Obstacles:
 
 @dataclass(frozen=True)
 class Sensing:
-    """What agents know of their neighbours (spec §10.5): the state ``delay_s`` ago (a
+    """What agents know of their neighbours (law.md §10.5): the state ``delay_s`` ago (a
     multiple of the step) plus Gaussian noise of standard deviation ``position_noise_m`` on
     each coordinate of the position and ``velocity_noise_mps`` on each component of the
     velocity u T, drawn from ``numpy.random.default_rng(seed)`` (in the plane in 2D)."""
@@ -103,7 +103,7 @@ class Sensing:
 
 @dataclass(frozen=True)
 class Event:
-    """An agent joining or leaving in flight (spec §10.5), at the start of the first step at
+    """An agent joining or leaving in flight (law.md §10.5), at the start of the first step at
     or after ``time_s``. agent: 0-based slot. A join brings the slot's agent in with
     ``state`` (one agent: R, T, N, B (1, 3), u (1,))."""
 
@@ -124,7 +124,7 @@ class Problem:
     """The static part of a run: parameters, informed set and mission.
 
     informed: (n_agents,) bool.  waypoints_m: (n_waypoints, 3) ENU m.
-    obstacles, sensing, events: the options of spec §10.5 (module docstring; none by default).
+    obstacles, sensing, events: the options of law.md §10.5 (module docstring; none by default).
     present: (n_agents,) bool, the agents in the air at t = 0 (default all; the others join
     by an event).
     """
@@ -249,7 +249,7 @@ def rk4(
 ) -> SwarmState:
     """One classical RK4 step of the agent model, calling ``controls_fn`` at each stage.
 
-    The frames are re-orthonormalised after the step (spec §1). ``first`` may carry the
+    The frames are re-orthonormalised after the step (law.md §1). ``first`` may carry the
     controls already evaluated at ``state``.
     """
     x0 = state.stacked()
@@ -298,7 +298,7 @@ def blend(
     new: Array, previous: Array, slope: Array, tau: Array, dt: float, rate: float,
     duration: float,
 ) -> Array:  # fmt: skip
-    """The blend of spec §10.1 after a change of neighbourhood at tau = 0.
+    """The blend of law.md §10.1 after a change of neighbourhood at tau = 0.
 
     new: (n, 3) the law's controls now; previous: (n, 3) the controls applied at the step
     before the change; slope: (n, 3) their rate then (per second); tau: (n,) time since the
@@ -481,7 +481,7 @@ class _Law:
 
 
 def sensed_state(state: SwarmState, noise_p: Array, noise_v: Array) -> SwarmState:
-    """Neighbours as sensed (spec §10.5): positions R + noise_p; velocities u T + noise_v,
+    """Neighbours as sensed (law.md §10.5): positions R + noise_p; velocities u T + noise_v,
     whence the sensed speed |u T + noise_v| and direction. Shapes (n, 3); N and B are kept
     (the law does not use a neighbour's)."""
     R = state.R + noise_p
@@ -561,7 +561,7 @@ def simulate(
 
     Samples are logged every ``log_every`` steps, including t = 0 and the final step.
     ``progress(step, n_steps)`` is called now and then if given. The problem's options of
-    spec §10 (module docstring) are applied where given.
+    law.md §10 (module docstring) are applied where given.
     """
     n_steps, log_steps = log_schedule(duration, dt, log_every)
     n_log = len(log_steps)
