@@ -101,7 +101,7 @@ def test_knn_of_everyone_is_the_thesis_law(case):
     for k in ("terms_a", "terms_r", "terms_q", "a", "r", "q"):
         np.testing.assert_allclose(getattr(b, k), getattr(a, k), rtol=1e-9, atol=1e-9 * scale)
     np.testing.assert_array_equal(b.pairs, a.pairs)
-    ta, _, _, deg = control_terms(state, target, informed, p, a.pairs)
+    *_, deg = control_terms(state, target, informed, p, a.pairs)
     np.testing.assert_array_equal(b.degree, deg)
 
 
