@@ -1,5 +1,5 @@
-"""Agents joining and leaving in flight (spec §10.5): [[events]] in scenarios; an absent agent
-is out of the graph, the law, the gain function's counts and the criteria."""
+"""Agents joining and leaving in flight (docs/design/law.md §10.5): [[events]] in scenarios; an
+absent agent is out of the graph, the law, the gain function's counts and the criteria."""
 
 import tomllib
 

@@ -1,5 +1,6 @@
-"""Obstacles in scenarios (spec §10.5): bodies with a radius and a gain, static or moving,
-validated from [[obstacles]], moved by the simulator, passed to the law, carried by the kernel."""
+"""Obstacles in scenarios (docs/design/law.md §10.5): bodies with a radius and a gain, static or
+moving, validated from [[obstacles]], moved by the simulator, passed to the law, carried by the
+kernel."""
 
 import math
 import tomllib

@@ -1,5 +1,5 @@
-"""Sensor noise and communication delay on the neighbour state (spec §10.5): what an agent
-knows of its neighbours is their state d steps ago plus seeded Gaussian noise."""
+"""Sensor noise and communication delay on the neighbour state (docs/design/law.md §10.5): what an
+agent knows of its neighbours is their state d steps ago plus seeded Gaussian noise."""
 
 import tomllib
 
