@@ -11,8 +11,8 @@ per step:
   displacement (pair distances do not change when the whole swarm translates). At every RK4
   stage each listed pair is put to the exact test ``dx*dx + dy*dy + dz*dz <= r_sen*r_sen``, so
   the neighbour set is the reference's bit for bit; memory is O(n k);
-* the four terms of a, r, q (law.md §3) with the gain function, and every saturation scheme
-  (law.md §5);
+* the four terms of a, r, q (docs/design/law.md §3) with the gain function, and every
+  saturation scheme (law.md §5);
 * RK4 with controls re-evaluated at each stage, Gram-Schmidt after each step, the waypoint rule
   of :func:`mission.sequencing.advance_waypoint` after each step, per-step extremes, and logging
   every ``log_every`` steps into preallocated arrays.

@@ -1,4 +1,5 @@
-"""The kinematic swarm simulator: fixed-step classical RK4 over the control law.
+"""The kinematic swarm simulator: fixed-step classical RK4 over the control law
+(docs/design/law.md §1).
 
 The sensing graph and the controls (with saturation) are re-evaluated at every RK4 stage, the
 frames are re-orthonormalised after every step, and the waypoint-switching rule (law.md §8,
