@@ -1,5 +1,6 @@
-"""The thesis's remedy for control discontinuities (spec §10.1): after a change of its
-neighbourhood an agent blends from an extrapolation of its previous control into the new one."""
+"""The thesis's remedy for control discontinuities (docs/design/law.md §10.1): after a change of
+its neighbourhood an agent blends from an extrapolation of its previous control into the new
+one."""
 
 import math
 

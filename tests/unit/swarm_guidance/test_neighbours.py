@@ -1,5 +1,5 @@
-"""Limiting the neighbours considered (spec §10.3): the k nearest (a directed relation) and a
-shrinking software radius."""
+"""Limiting the neighbours considered (docs/design/law.md §10.3): the k nearest (a directed
+relation) and a shrinking software radius."""
 
 import math
 
