@@ -57,7 +57,7 @@ def test_without_the_blend_the_control_jumps_when_a_neighbour_enters():
 def test_with_the_blend_the_control_starts_from_its_extrapolation():
     ext = Extensions(blend_rate=5.0, blend_steps=1.0, blend_time_s=1.0)
     pr, tr = _head_on(ext)
-    off_pr, off = _head_on(Extensions())
+    _, off = _head_on(Extensions())
     # At the change the previous control (0, rate 0) is carried on: 0.
     assert np.all(tr.a[:27] == 0.0)
     assert abs(off.a[26, 0]) > 0.1
