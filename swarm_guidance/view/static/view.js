@@ -16,6 +16,7 @@ const S = {
   trail: [],                     // live: [{t, x: [...], y: [...]}]
   overview: null,                // recorded: /run
   playing: false, k: 0, playT: 0, fetching: false, pendingK: null, lastTickMs: 0,
+  zoom: 1, panX: 0, panY: 0, scale: 1, drag: null,
 };
 
 const $ = (id) => document.getElementById(id);
@@ -48,9 +49,14 @@ function planBounds(f) {
     wps.forEach((w) => add(w[0], w[1]));
     for (const p of trailPoints(f.t)) p.x.forEach((x, i) => add(x, p.y[i]));
   }
-  if (!xs.length) return { x0: -100, x1: 100, y0: -100, y1: 100 };
-  let x0 = Math.min(...xs), x1 = Math.max(...xs), y0 = Math.min(...ys), y1 = Math.max(...ys);
-  const span = Math.max(x1 - x0, y1 - y0, 120), cx = (x0 + x1) / 2, cy = (y0 + y1) / 2;
+  let x0 = Infinity, x1 = -Infinity, y0 = Infinity, y1 = -Infinity;
+  for (let k = 0; k < xs.length; k++) {
+    x0 = Math.min(x0, xs[k]); x1 = Math.max(x1, xs[k]); y0 = Math.min(y0, ys[k]); y1 = Math.max(y1, ys[k]);
+  }
+  if (!xs.length) { x0 = y0 = -100; x1 = y1 = 100; }
+  // the operator's zoom (wheel) and pan (drag) about the fitted view; a double click resets
+  const span = Math.max(x1 - x0, y1 - y0, 120) / S.zoom;
+  const cx = (x0 + x1) / 2 + S.panX, cy = (y0 + y1) / 2 + S.panY;
   return { x0: cx - span / 2, x1: cx + span / 2, y0: cy - span / 2, y1: cy + span / 2 };
 }
 
@@ -68,6 +74,7 @@ function drawPlan(f) {
   const cv = $("plan"), g = cv.getContext("2d"), W = cv.width, H = cv.height, M = 36;
   const b = planBounds(f);
   const sc = Math.min((W - 2 * M) / (b.x1 - b.x0), (H - 2 * M) / (b.y1 - b.y0));
+  S.scale = sc;
   const cx = (b.x0 + b.x1) / 2, cy = (b.y0 + b.y1) / 2;
   const X = (x) => W / 2 + (x - cx) * sc, Y = (y) => H / 2 - (y - cy) * sc;
   g.clearRect(0, 0, W, H);
@@ -112,7 +119,7 @@ function drawPlan(f) {
     g.stroke();
   }
   // sensing graph
-  g.strokeStyle = COLORS.edge; g.lineWidth = 1.5;
+  g.strokeStyle = COLORS.edge; g.lineWidth = f.edges.length > 200 ? 0.6 : 1.5;
   let edges = 0;
   for (const [i, j] of f.edges) {
     g.beginPath(); g.moveTo(X(f.x[i]), Y(f.y[i])); g.lineTo(X(f.x[j]), Y(f.y[j])); g.stroke();
@@ -121,19 +128,23 @@ function drawPlan(f) {
   // aircraft
   let drawn = 0;
   g.font = "11px sans-serif";
+  // symbols shrink with the scale so that aircraft a separation apart stay apart
+  const sep = finite(S.meta.separation_m) ? S.meta.separation_m : 20;
+  const size = Math.min(1, Math.max(0.45, (0.45 * sep * sc) / 11));
+  const labels = f.x.length <= 12 || sep * sc >= 28;
   for (let i = 0; i < f.x.length; i++) {
     if (!finite(f.x[i]) || !finite(f.y[i])) continue;
     const px = X(f.x[i]), py = Y(f.y[i]), a = ((f.course[i] || 0) * Math.PI) / 180;
     const free = (f.commanded && !f.commanded[i]) || (f.obstacle && f.obstacle[i]);
     const stale = !f.fresh[i];
-    g.save(); g.translate(px, py); g.rotate(a);
+    g.save(); g.translate(px, py); g.rotate(a); g.scale(size, size);
     g.beginPath(); g.moveTo(0, -11); g.lineTo(6.5, 7); g.lineTo(0, 3.5); g.lineTo(-6.5, 7); g.closePath();
     g.fillStyle = stale ? "#ffffff" : free ? COLORS.free : f.informed[i] ? COLORS.informed : COLORS.follower;
     g.fill();
     g.setLineDash(stale ? [3, 2] : []);
-    g.lineWidth = free ? 2.2 : 1; g.strokeStyle = free ? COLORS.freeEdge : "#263238"; g.stroke();
+    g.lineWidth = (free ? 2.2 : 1) / size; g.strokeStyle = free ? COLORS.freeEdge : "#263238"; g.stroke();
     g.restore();
-    g.fillStyle = "#263238"; g.fillText(String(f.ids[i]), px + 8, py + 12);
+    if (labels) { g.fillStyle = "#263238"; g.fillText(String(f.ids[i]), px + 8, py + 12); }
     drawn++;
   }
   const body = document.body.dataset;
@@ -222,7 +233,8 @@ function drawTable(f) {
     cell(tr, f.airspeed_cmd_mps ? fmt(f.airspeed_cmd_mps[i], 1) : "–");
     cell(tr, fmt(f.speed[i], 1));
     cell(tr, fmt(f.z[i], 0));
-    cell(tr, nb[i].length + (nb[i].length ? ": " + nb[i].sort((a, b) => a - b).join(", ") : ""), true);
+    const ns = nb[i].sort((a, b) => a - b);
+    cell(tr, ns.length + (ns.length ? ": " + ns.slice(0, 10).join(", ") + (ns.length > 10 ? ", …" : "") : ""), true);
     rows.push(tr);
   }
   $("vehicles").tBodies[0].replaceChildren(...rows);
@@ -333,13 +345,38 @@ async function startRecorded() {
   if (new URLSearchParams(location.search).has("play")) setPlaying(true);
 }
 
+function planControls() {
+  const cv = $("plan"), redraw = () => { if (S.frame) render(S.frame); };
+  cv.addEventListener("wheel", (ev) => {
+    ev.preventDefault();
+    S.zoom = Math.min(50, Math.max(0.2, S.zoom * Math.pow(1.15, ev.deltaY < 0 ? 1 : -1)));
+    redraw();
+  }, { passive: false });
+  cv.addEventListener("mousedown", (ev) => { S.drag = { x: ev.clientX, y: ev.clientY }; });
+  window.addEventListener("mouseup", () => { S.drag = null; });
+  window.addEventListener("mousemove", (ev) => {
+    if (!S.drag) return;
+    const r = cv.width / cv.clientWidth;  // canvas pixels per CSS pixel
+    S.panX -= ((ev.clientX - S.drag.x) * r) / S.scale;
+    S.panY += ((ev.clientY - S.drag.y) * r) / S.scale;
+    S.drag = { x: ev.clientX, y: ev.clientY };
+    redraw();
+  });
+  cv.addEventListener("dblclick", () => { S.zoom = 1; S.panX = S.panY = 0; redraw(); });
+}
+
 async function main() {
   S.meta = await getJSON("/meta");
   S.live = S.meta.kind === "live";
   document.body.dataset.kind = S.meta.kind;
   $("title").textContent = "swarm-guidance view: " + S.meta.name;
   document.title = "view: " + S.meta.name;
-  $("follow").addEventListener("change", () => { if (S.frame) render(S.frame); });
+  $("follow").addEventListener("change", () => { S.panX = S.panY = 0; if (S.frame) render(S.frame); });
+  planControls();
+  if (S.meta.bank !== "commanded") {  // a recorded run holds the yaw rate, not the commands
+    $("h-bank").textContent = "bank from r, °";
+    $("events").hidden = true;
+  }
   if (S.live) await startLive(); else await startRecorded();
 }
 
