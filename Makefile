@@ -32,6 +32,12 @@ bench: $(STAMP)
 reproduce: $(STAMP)
 	$(BIN)/swarm-guidance reproduce --out runs/reproduce
 
+# The README's picture of the operator's view: a 6-aircraft fly --view in headless Chromium.
+.PHONY: view-image
+view-image: $(STAMP)
+	bash .ci/ensure-chromium.sh
+	$(BIN)/python -m tests.integration.view.screenshot docs/images/view.png
+
 # Not part of `make test`: builds docker/Dockerfile with buildah on a Debian base made with
 # debootstrap and flies compose's demo in the image for a bounded time (root; docker/check.sh).
 .PHONY: docker-check

@@ -130,7 +130,7 @@ function drawPlan(f) {
   g.font = "11px sans-serif";
   // symbols shrink with the scale so that aircraft a separation apart stay apart
   const sep = finite(S.meta.separation_m) ? S.meta.separation_m : 20;
-  const size = Math.min(1, Math.max(0.45, (0.45 * sep * sc) / 11));
+  const size = Math.min(1, Math.max(f.x.length <= 12 ? 0.8 : 0.45, (0.45 * sep * sc) / 11));
   const labels = f.x.length <= 12 || sep * sc >= 28;
   for (let i = 0; i < f.x.length; i++) {
     if (!finite(f.x[i]) || !finite(f.y[i])) continue;

@@ -58,6 +58,8 @@ class Browser:
         self._ids = itertools.count(1)
         self.call("Page.enable")
         self.call("Runtime.enable")
+        self.call("Emulation.setDeviceMetricsOverride", width=width, height=height,
+                  deviceScaleFactor=1, mobile=False)  # the viewport is the window
 
     def call(self, method: str, **params: Any) -> dict[str, Any]:
         mid = next(self._ids)
