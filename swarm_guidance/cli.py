@@ -85,13 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--base-port", type=int, default=15760, help="with --flown: UDP port")
     r.set_defaults(func=_reproduce)
 
-    from swarm_guidance import scale, sitl, sweep
+    from swarm_guidance import scale, sitl, study, sweep
     from swarm_guidance.service import cli as service_cli
     from swarm_guidance.view import cli as view_cli
 
     service_cli.register(sub)
     view_cli.register(sub)
     sweep.register(sub)
+    study.register(sub)
     sitl.register(sub)
     scale.register(sub)
     try:
