@@ -23,6 +23,7 @@ Rhat_io. Radius 0 and gain 1, the defaults, are the aircraft obstacles above, bi
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -396,7 +397,25 @@ def compute_controls(
         a = np.where((state.u <= vmin) & (a < 0), 0.0, a)
     r = saturate(tr, Ur, sat)
     q = saturate(tq, Uq, sat) if params.model == "3d" else np.zeros(state.n_agents)
+    if params.extensions.max_flight_path_deg > 0 and params.model == "3d":
+        q = flight_path_limited(q, r, state.T, state.N, state.B,
+                                params.extensions.max_flight_path_deg, Uq)  # fmt: skip
     return Controls(a, r, q, ta, tr, tq, pairs, deg, edges)
+
+
+def flight_path_limited(
+    q: Array, r: Array, T: Array, N: Array, B: Array, max_deg: float, Uq: float
+) -> Array:
+    """q for a flight path held within ±max_deg (law.md §10.6). T' = r N + q B moves the
+    flight path at T_z' = r N_z + q B_z: where it is at the limit and would steepen, q is
+    the pitch rate that holds it (T_z' = 0, within ±Uq), or 0 if the frame is on its side."""
+    s = math.sin(math.radians(max_deg))
+    Tz, Nz, Bz = T[:, 2], N[:, 2], B[:, 2]
+    rate = r * Nz + q * Bz
+    steeper = ((Tz >= s) & (rate > 0)) | ((Tz <= -s) & (rate < 0))
+    safe = np.abs(Bz) > 1e-6
+    hold = np.clip(-r * Nz / np.where(safe, Bz, 1.0), -Uq, Uq)
+    return np.where(steeper, np.where(safe, hold, 0.0), q)
 
 
 def control_terms_dense(

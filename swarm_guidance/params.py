@@ -127,6 +127,9 @@ class Extensions:
         from an extrapolation of its previous control into the new one with weight
         exp(-blend_rate tau) for tau < blend_time_s (λ, k, δ_d of §10.1; the extrapolation's
         slope is taken over the last ``blend_steps`` steps). Off while blend_time_s is 0.
+    max_flight_path_deg: an aircraft's climb and dive limit (3D): an agent whose flight path
+        is at ±max_flight_path_deg gets no pitch rate that would steepen it (§10.6, 0: off;
+        ``gap.matched`` sets it from the aircraft's climb and sink limits).
     """
 
     smooth_band_m: float = 0.0
@@ -139,6 +142,7 @@ class Extensions:
     blend_rate: float = 0.0
     blend_steps: float = 1.0
     blend_time_s: float = 0.0
+    max_flight_path_deg: float = 0.0
 
     def __post_init__(self) -> None:
         for name in self.__dataclass_fields__:
@@ -156,6 +160,9 @@ class Extensions:
                 "extensions.shrink_to_m and extensions.shrink_time_s go together: give both "
                 f"or neither, got {self.shrink_to_m} and {self.shrink_time_s}"
             )
+        if self.max_flight_path_deg >= 90.0:
+            raise ParameterError("extensions.max_flight_path_deg must be below 90, got "
+                                 f"{self.max_flight_path_deg}")
         if self.blend_rate > 0 and self.blend_time_s == 0:
             raise ParameterError("extensions.blend_rate needs extensions.blend_time_s > 0")
 
