@@ -35,9 +35,12 @@ from swarm_guidance.simulate import Trajectory
 COLUMNS = ("kinematic", "matched", "flown")
 
 
-def matched(sc: Scenario, limits: Any, aircraft_cruise_mps: float) -> Scenario:
+def matched(sc: Scenario, limits: Any, aircraft_cruise_mps: float,
+            flight_path: bool = True) -> Scenario:  # fmt: skip
     """``sc`` with the aircraft's limits: its cruise speed (as ``fly`` flies it), the law's
-    Ua, Ur, Uq from the vehicle limits at that speed, and post saturation."""
+    Ua, Ur, Uq from the vehicle limits at that speed, post saturation and, in 3D, the
+    steepest flight path its climb and sink limits allow (law.md §10.6; the kinematic
+    simulator's reference engine, as for every extension)."""
     from swarm_guidance.service.fly import flyable
 
     sc = flyable(sc, limits, aircraft_cruise_mps)
@@ -48,8 +51,19 @@ def matched(sc: Scenario, limits: Any, aircraft_cruise_mps: float) -> Scenario:
     sat = sc.params.saturation
     if sat.scheme == "none":
         sat = replace(sat, scheme="post")
+    ext = sc.params.extensions
+    if sc.params.model == "3d" and flight_path:
+        ext = replace(ext, max_flight_path_deg=flight_path_limit_deg(limits, ag.cruise_speed))
     return replace(sc, name=f"{sc.name}-matched",
-                   params=replace(sc.params, agent=agent, saturation=sat))  # fmt: skip
+                   params=replace(sc.params, agent=agent, saturation=sat,
+                                  extensions=ext))  # fmt: skip
+
+
+def flight_path_limit_deg(limits: Any, speed_mps: float) -> float:
+    """The steepest flight path the limits allow at ``speed_mps``: the climb or the sink
+    limit, whichever is the smaller, over the speed."""
+    return math.degrees(math.asin(min(0.99, min(limits.max_climb_mps, limits.max_sink_mps)
+                                      / max(speed_mps, 1e-3))))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -69,6 +83,7 @@ class Column:
     verdicts: str  # criteria 1-10: P pass, F fail, - not applicable
     wall_s: float
     sim_s: float
+    criteria: tuple[tuple[str, float, float], ...] = ()  # each criterion's name, value, limit
 
 
 def _settle_time(t: np.ndarray, ok: np.ndarray) -> float:
@@ -105,7 +120,77 @@ def column(traj: Trajectory, params: ControllerParams, wall_s: float,
         heading_consensus_s=_settle_time(traj.t, ps.heading[2] < tol.heading),
         heading_end=float(ps.heading[2][-1]), usage=usage,  # type: ignore[arg-type]
         verdicts=verdicts, wall_s=wall_s, sim_s=float(traj.t[-1]),
+        criteria=tuple((c.name, float(c.value), float(c.limit)) for c in crit),
     )  # fmt: skip
+
+
+#: The reference runs whose flown column is held to the matched one (issue targets).
+MATCHED_RUNS = ("2d-run1", "2d-run2", "3d-run1", "3d-run2")
+#: The run the flown swarm must keep whole on every figure.
+WHOLE_RUN = "3d-run2"
+
+
+def wingspan_m(aircraft: str) -> float:
+    """The span of a flight_sim aircraft, from its JSBSim model (metrics/wingspan)."""
+    import xml.etree.ElementTree as ET
+
+    import flight_sim
+
+    path = Path(flight_sim.__file__).parent / "aircraft" / aircraft / f"{aircraft}.xml"
+    el = ET.parse(path).find("metrics/wingspan")
+    if el is None or el.text is None:
+        raise ValueError(f"{path}: no metrics/wingspan")
+    unit = el.get("unit", "FT").upper()
+    return float(el.text) * {"M": 1.0, "FT": 0.3048}[unit]
+
+
+def _within(a: float, b: float, rel: float) -> tuple[bool, float]:
+    if not (math.isfinite(a) and math.isfinite(b)) or b == 0:
+        return False, math.nan
+    return abs(a - b) <= rel * abs(b), (a - b) / abs(b)
+
+
+def verdict_differences(fl: Column, mt: Column) -> str:
+    """Where the flown and matched verdicts differ: each criterion's values and limit."""
+    out = []
+    for k, (vf, vm) in enumerate(zip(fl.verdicts, mt.verdicts, strict=True)):
+        if vf != vm and k < len(fl.criteria) and k < len(mt.criteria):
+            name, x_f, lim = fl.criteria[k]
+            x_m = mt.criteria[k][1]
+            out.append(f"{k + 1} {name}: flown {x_f:.3g} ({vf}), matched {x_m:.3g} ({vm}), "
+                       f"limit {lim:.3g}")
+    return "; differs on " + "; ".join(out) if out else ""
+
+
+def targets(name: str, cols: dict[str, Column], span_m: float) -> list[tuple[str, str, bool]]:
+    """The targets a run's flown column is held to: (target, measured, met)."""
+    fl, out = cols["flown"], []
+    if name == WHOLE_RUN:
+        out += [
+            ("λ2 > 0 at every sample (after 1 s)", f"min {fl.lambda2_min:.2f}",
+             fl.lambda2_min > 0),
+            (f"no pair closer than 2 wingspans ({2 * span_m:.1f} m)",
+             f"{fl.min_distance_m:.1f} m", fl.min_distance_m >= 2 * span_m),
+            ("every waypoint reached by the informed",
+             ", ".join(_fmt(t, " s", 1) for t in fl.waypoint_times),
+             all(math.isfinite(t) for t in fl.waypoint_times)),
+            ("cohesion, statistics reading (max r_end / max r_0 < 1)",
+             f"{fl.cohesion_stats:.2f}", fl.cohesion_stats < 1.0),
+            ("heading consensus at the end below 0.1", f"{fl.heading_end:.3f}",
+             fl.heading_end < 0.1),
+        ]  # fmt: skip
+    if name in MATCHED_RUNS and "matched" in cols:
+        mt = cols["matched"]
+        w_fl, w_mt = fl.waypoint_times[0], mt.waypoint_times[0]
+        ok, d = _within(w_fl, w_mt, 0.10)
+        out.append(("first waypoint within 10 % of matched",
+                    f"{_fmt(w_fl, ' s', 1)} vs {_fmt(w_mt, ' s', 1)} ({d:+.1%})", ok))
+        ok, d = _within(fl.mean_pair_end_m, mt.mean_pair_end_m, 0.15)
+        out.append(("final mean pair distance within 15 % of matched",
+                    f"{fl.mean_pair_end_m:.1f} vs {mt.mean_pair_end_m:.1f} m ({d:+.1%})", ok))
+        out.append(("criteria verdicts as matched", f"`{fl.verdicts}` vs `{mt.verdicts}`"
+                    + verdict_differences(fl, mt), fl.verdicts == mt.verdicts))
+    return out
 
 
 def _fmt(x: float, unit: str = "", nd: int = 2) -> str:
@@ -167,13 +252,21 @@ def flown_gap(
     opts = fly_options or FlyOptions(tlog=False)
     out.mkdir(parents=True, exist_ok=True)
     cruise = FlightSim(0, aircraft=opts.aircraft).gains.cruise_mps
+    rj = opts.rejoin
+    remedies = ("rejoin off" if not rj.enabled else f"rejoin after {rj.after_s:g} s alone"
+                + ("" if rj.hold_at is None else f", holding on at {rj.hold_at:g} r_sen"))
+    fp = flight_path_limit_deg(opts.limits, cruise)
     lines = ["# Kinematic, matched and flown", "",
              "kinematic: the thesis's law and limits; matched: the same law with the aircraft's "
-             "limits (cruise, Ua, Ur, Uq, post saturation); flown: JSBSim aircraft through the "
-             f"guidance service ({opts.aircraft}, {opts.strategy}, rejoin "
-             f"{'on' if opts.rejoin.enabled else 'off'}). Made by `swarm-guidance reproduce "
-             "--flown`.", ""]  # fmt: skip
+             f"limits (cruise {cruise:g} m/s, Ua, Ur, Uq from its vehicle limits, post "
+             f"saturation and, in 3D, flight paths within ±{fp:.1f}° from its climb and sink "
+             f"limits); flown: JSBSim aircraft through the guidance service ({opts.aircraft}, "
+             f"{opts.strategy}, law limits "
+             f"{'from the airframe' if opts.airframe_limits else 'as the scenario gives them'}, "
+             f"{remedies}). Made by `swarm-guidance reproduce --flown`.", ""]  # fmt: skip
     data: dict[str, Any] = {}
+    span = wingspan_m(opts.aircraft)
+    goals: list[str] = []
     for name in names:
         sc = load_scenario(scenario_dir / f"{name}.toml")
         cols: dict[str, Column] = {}
@@ -192,6 +285,14 @@ def flown_gap(
         fig = _figure(name, trajs, out)
         lines += ["", f"![{name}]({fig.name})", ""]
         data[name] = {k: c.__dict__ for k, c in cols.items()}
+        tg = targets(name, cols, span)
+        data[name]["targets"] = [{"target": t, "measured": m, "met": ok} for t, m, ok in tg]
+        goals += [f"| {name} | {t} | {m} | {'met' if ok else '**not met**'} |" for t, m, ok in tg]
+    if goals:
+        lines += ["## Targets", "",
+                  f"Flown against matched, and {WHOLE_RUN} flown whole ({opts.aircraft}, span "
+                  f"{span:.1f} m). λ2 from the service's view, sampled every record.", "",
+                  "| run | target | measured | |", "|---|---|---|---|", *goals, ""]  # fmt: skip
     path = out / "GAP.md"
     path.write_text("\n".join(lines) + "\n")
     (out / "gap.json").write_text(json.dumps(data, indent=2, default=float) + "\n")

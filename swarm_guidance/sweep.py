@@ -399,6 +399,7 @@ def run_point(spec: RunSpec, threads: int = 1) -> dict[str, Any]:
         key = f"c{c['id']}_{_slug(c['name'])}"
         row[f"{key}_passed"] = c["passed"]
         row[f"{key}_value"] = float(c["value"])
+        row[f"{key}_limit"] = float(c["limit"])
     row["passed_all"] = bool(summ["passed_all"])
     row["lambda2_start"] = float(summ["lambda2_start"])
     row["lambda2_end"] = float(summ["lambda2_end"])
@@ -661,6 +662,7 @@ def write_report(sweep: Sweep, rows: list[dict[str, Any]], out: Path, figures: b
                 lines.append(f"- {c}: {np.mean(vals):.0%} of {len(vals)}")
         lines.append(f"- all criteria: {np.mean([bool(r['passed_all']) for r in ok]):.0%}")
         lines.append("")
+    lines += _best_set(sweep, ok, crit)
     figdir = out / "figures"
     for path in sweep.swept:
         col = f"param:{path}"
@@ -699,6 +701,53 @@ def write_report(sweep: Sweep, rows: list[dict[str, Any]], out: Path, figures: b
     path_md = out / REPORT_FILE
     path_md.write_text("\n".join(lines), encoding="utf-8")
     return path_md
+
+
+def criterion_slack(key: str, value: float, limit: float) -> float:
+    """How far a criterion's value is inside its limit, relative to the limit (negative:
+    failed by that much). Criterion 1 (collision avoidance) must stay above its limit; the
+    others below theirs."""
+    if not (math.isfinite(value) and math.isfinite(limit)) or limit == 0:
+        return math.nan
+    above = key.startswith("c1_")
+    return (value - limit) / abs(limit) if above else (limit - value) / abs(limit)
+
+
+def rank(rows: list[dict[str, Any]], crit: list[str]) -> list[tuple[int, float, str, int]]:
+    """The finished rows best first: (criteria passed, margin, tightest criterion, row index),
+    by criteria passed, then by margin, the smallest slack over the criteria that apply."""
+    out = []
+    for k, r in enumerate(rows):
+        passed, slacks = 0, []
+        for c in crit:
+            if r.get(f"{c}_passed") is None:
+                continue
+            passed += bool(r[f"{c}_passed"])
+            sl = criterion_slack(c, r.get(f"{c}_value", math.nan), r.get(f"{c}_limit", math.nan))
+            if math.isfinite(sl):
+                slacks.append((sl, c))
+        sl, tight = min(slacks) if slacks else (math.nan, "")
+        out.append((passed, sl, tight, k))
+    return sorted(out, key=lambda x: (-x[0], -(x[1] if math.isfinite(x[1]) else -math.inf)))
+
+
+def _best_set(sweep: Sweep, ok: list[dict[str, Any]], crit: list[str]) -> list[str]:
+    """The report's best set: the most criteria passed, then the largest margin."""
+    ranked = rank(ok, crit)
+    if not ranked or not sweep.swept:
+        return []
+    passed, margin, tight, k = ranked[0]
+    best = ok[k]
+    applies = sum(best.get(f"{c}_passed") is not None for c in crit)
+    params = ", ".join(f"`{p} = {best.get(f'param:{p}')!r}`" for p in sweep.swept)
+    lines = ["## Best set", "",
+             f"{params}: {passed} of {applies} criteria passed (run {best['index']}, "
+             f"{best['run_id']}); margin {margin:+.1%}, on {tight.replace('_', ' ', 1)} "
+             "(the smallest slack to a limit, relative to the limit).", ""]  # fmt: skip
+    if len(ranked) > 1:
+        p2, m2, _t2, k2 = ranked[1]
+        lines += [f"Next: run {ok[k2]['index']}, {p2} passed, margin {m2:+.1%}.", ""]
+    return lines
 
 
 def _plot_rates(

@@ -253,9 +253,14 @@ def _flight_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--command-lead", type=float, default=0.0, metavar="S",
                    help="dead-reckon neighbours this far beyond the tick, to when the command "
                         "acts (default 0)")
-    p.add_argument("--airframe-limits", action="store_true",
-                   help="the law's Ua, Ur, Uq from the vehicle limits (climb, bank, load "
-                        "factor) and clipped after the sum, instead of the scenario's")  # fmt: skip
+    lim = p.add_mutually_exclusive_group()
+    lim.add_argument("--airframe-limits", dest="airframe_limits", action="store_true",
+                     default=True,
+                     help="the law's Ua, Ur, Uq from the vehicle limits (climb, bank, load "
+                          "factor), clipped after the sum (the default)")
+    lim.add_argument("--scenario-limits", dest="airframe_limits", action="store_false",
+                     help="the law's Ua, Ur, Uq and saturation scheme as the scenario gives "
+                          "them (only Ur tied to the bank limit)")  # fmt: skip
 
 
 def _uplink(args: argparse.Namespace) -> float | None:

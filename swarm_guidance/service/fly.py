@@ -69,6 +69,14 @@ def aircraft_start(kind: str, pos_enu_m: np.ndarray, tangent_enu: np.ndarray,
     )
 
 
+def x8_limits() -> VehicleLimits:
+    """The vehicle limits of airframes/x8.toml, the aircraft ``fly`` flies by default."""
+    from swarm_guidance.airframe import load_airframe
+
+    lim: VehicleLimits = load_airframe("x8").vehicle_limits()
+    return lim
+
+
 @dataclass(frozen=True)
 class FlyOptions:
     """How to fly a scenario in the closed loop."""
@@ -82,12 +90,8 @@ class FlyOptions:
     base_port: int = 15760
     signing_key: bytes | None = None
     duration_s: float | None = None
-    limits: VehicleLimits = field(
-        default_factory=lambda: VehicleLimits(
-            max_bank_deg=35.0, min_airspeed_mps=10.5, max_airspeed_mps=22.0,
-            min_altitude_m=30.0, max_altitude_m=3000.0,
-        )
-    )  # fmt: skip
+    #: The X8's limits, as airframes/x8.toml gives them (its climb is what full throttle gives).
+    limits: VehicleLimits = field(default_factory=lambda: x8_limits())
     stream_rate_hz: float = 25.0
     link_timeout_s: float = 1.0
     record_every: int = 1
@@ -105,7 +109,9 @@ class FlyOptions:
     #: A follower alone for rejoin.after_s steers back to the swarm (a flight remedy).
     rejoin: RejoinConfig = field(default_factory=RejoinConfig)
     command_lead_s: float = 0.0  # see ServiceConfig.command_lead_s
-    airframe_limits: bool = False  # see ServiceConfig.airframe_limits
+    #: The law's Ua, Ur, Uq from the limits, clipped after the sum (ServiceConfig): the
+    #: criteria of the limits then judge what the aircraft was asked (docs/flown-gap.md).
+    airframe_limits: bool = True
     dead_reckoning: bool = True  # see ServiceConfig (ablations)
     pitch_channel: bool = True
     #: The uplink's capacity for the whole swarm, bytes/s (None: unlimited, as UDP).

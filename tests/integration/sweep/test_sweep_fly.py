@@ -24,3 +24,6 @@ def test_flown_points_on_two_workers_at_once(client, tmp_path):
     assert abs(kin["c3_speed_consensus_value"] - rows[0]["c3_speed_consensus_value"]) > 1e-3
     assert all(math.isfinite(r["lambda2_min"]) for r in rows)
     assert len({r["host"] for r in rows}) == 1
+    report = (tmp_path / "out" / "report.md").read_text()
+    assert "## Best set" in report  # the gain search names its best set and margin
+    assert "criteria passed" in report and "margin" in report
