@@ -264,6 +264,8 @@ function render(f) {
 
 // ---------------------------------------------------------------- live
 function onLiveFrame(f) {
+  // a service that discovers its vehicles may add columns: trails restart with them
+  if (S.frame && S.frame.ids.join() !== f.ids.join()) S.trail = [];
   const s = S.series, last = s.t.length ? s.t[s.t.length - 1] : -Infinity;
   if (f.t > last) {
     s.t.push(f.t); s.lambda2.push(f.lambda2); s.V.push(f.V); s.dmin.push(f.dmin);
