@@ -78,6 +78,7 @@ class Column:
     mean_pair_end_m: float
     waypoint_times: list[float]
     heading_consensus_s: float  # from when max |T_j·N_i| < δh holds to the end (NaN: never)
+    speed_consensus_s: float  # from when max |u_i - u_j| < δu holds to the end (NaN: never)
     heading_end: float
     usage: tuple[float, float, float]  # max |a| / Ua, |r| / Ur, |q| / Uq
     verdicts: str  # criteria 1-10: P pass, F fail, - not applicable
@@ -118,6 +119,7 @@ def column(traj: Trajectory, params: ControllerParams, wall_s: float,
         min_distance_m=float(crit[0].value), mean_pair_end_m=float(d1.mean()) if d1.size else 0.0,
         waypoint_times=[float(x) for x in traj.waypoint_times],
         heading_consensus_s=_settle_time(traj.t, ps.heading[2] < tol.heading),
+        speed_consensus_s=_settle_time(traj.t, ps.speed[2] < tol.speed),
         heading_end=float(ps.heading[2][-1]), usage=usage,  # type: ignore[arg-type]
         verdicts=verdicts, wall_s=wall_s, sim_s=float(traj.t[-1]),
         criteria=tuple((c.name, float(c.value), float(c.limit)) for c in crit),
@@ -210,6 +212,7 @@ def _table(name: str, cols: dict[str, Column]) -> list[str]:
     row("minimum distance", lambda c: _fmt(c.min_distance_m, " m", 1))
     row("mean pair distance at the end", lambda c: _fmt(c.mean_pair_end_m, " m", 1))
     row("waypoint times", lambda c: ", ".join(_fmt(t, " s", 1) for t in c.waypoint_times))
+    row("speed consensus from", lambda c: _fmt(c.speed_consensus_s, " s", 1))
     row("heading consensus from", lambda c: _fmt(c.heading_consensus_s, " s", 1))
     row("heading max \\|T_j·N_i\\| at the end", lambda c: _fmt(c.heading_end, "", 3))
     row("control usage max \\|a\\|/Ua, \\|r\\|/Ur, \\|q\\|/Uq",

@@ -26,7 +26,8 @@ THESIS = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
 def _col(**kw) -> Column:
     base = dict(lambda2_min=1.0, lambda2_end=2.0, cohesion_pairs=1.2, cohesion_stats=0.7,
                 min_distance_m=9.0, mean_pair_end_m=100.0, waypoint_times=[50.0, 100.0],
-                heading_consensus_s=90.0, heading_end=0.05, usage=(1.0, 1.0, 1.0),
+                heading_consensus_s=90.0, speed_consensus_s=40.0, heading_end=0.05,
+                usage=(1.0, 1.0, 1.0),
                 verdicts="PFPP", wall_s=10.0, sim_s=120.0,
                 criteria=(("collision avoidance", 9.0, 2.0), ("cohesion", 1.2, 1.0),
                           ("speed consensus", 0.9, 1.0), ("heading consensus", 0.05, 0.1)))
