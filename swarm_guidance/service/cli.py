@@ -86,10 +86,7 @@ def _write_flown(run: Any, out: Path, figures: bool = True) -> dict[str, Any]:
     )  # fmt: skip
     res = RunResult(sc, run.trajectory, crit, summ, run.wall_s)
     write(res, out, figures=figures)
-    rec = run.recorder
-    np.savez_compressed(out / "flown.npz", active=run.active, commanded=rec.commanded(),
-                        vehicle_time_s=rec.vehicle_times(),
-                        service_time_s=rec.service_times())  # fmt: skip
+    np.savez_compressed(out / "flown.npz", **run.recorder.arrays())
     return summ
 
 
@@ -435,14 +432,7 @@ def _serve(args: argparse.Namespace) -> int:
 
             traj = recorder.trajectory(service.waypoint_times)
             traj.save(str(out / "trajectory.npz"))
-            ctl, why, obst = recorder.control_states()
-            np.savez_compressed(out / "flown.npz", active=recorder.active(),
-                                commanded=recorder.commanded(),
-                                vehicle_time_s=recorder.vehicle_times(),
-                                service_time_s=recorder.service_times(),
-                                input_hz=recorder.input_rates(),
-                                ids=np.array(recorder.rows[0].ids), control=ctl, why=why,
-                                obstacle=obst)  # fmt: skip
+            np.savez_compressed(out / "flown.npz", **recorder.arrays())  # type: ignore[arg-type]
             summ = summary(traj, params, evaluate(traj, params))
             summ["bad_messages"] = links.counters.bad_total
             summ["release"] = {"released": report.released, "unconfirmed": report.unconfirmed,

@@ -110,6 +110,27 @@ class FlightRecorder:
     def commanded(self) -> np.ndarray:
         return np.stack([r.commanded for r in self.rows])
 
+    def commands(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(K, n) each: the bank (rad) and airspeed (m/s) setpoints of the law at each sample
+        (NaN for a vehicle not flying it; sent only where ``commanded``), and each vehicle's
+        mode name ("-" before its first HEARTBEAT)."""
+        bank = np.stack([r.bank_rad for r in self.rows])
+        air = np.stack([r.airspeed_cmd_mps for r in self.rows])
+        return bank, air, np.array([r.modes for r in self.rows])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """Everything flown.npz holds, per sample and vehicle (every vehicle of the swarm,
+        heard or not: ``vehicle_time_s`` is NaN for one never heard), and the system ids."""
+        ctl, why, obst = self.control_states()
+        bank, air, mode = self.commands()
+        return {
+            "active": self.active(), "commanded": self.commanded(),
+            "vehicle_time_s": self.vehicle_times(), "service_time_s": self.service_times(),
+            "input_hz": self.input_rates(), "ids": np.array(self.rows[0].ids), "control": ctl,
+            "why": why, "obstacle": obst, "mode": mode, "bank_cmd_rad": bank,
+            "airspeed_cmd_mps": air,
+        }  # fmt: skip
+
     def vehicle_times(self) -> np.ndarray:
         """(K, n) each vehicle's own clock (time_boot) of the fix used at each sample."""
         n = len(self.rows[0].ids)

@@ -1,9 +1,11 @@
 """A recorded run as the view's frames: any folder that `simulate`, `fly` or `serve` wrote.
 
 Every run folder has ``trajectory.npz`` (positions, frames, speeds, controls, λ2, V, the
-waypoints and the waypoint index at each sample) and ``criteria.json``. A flown run adds
-``flown.npz``: `fly` the ``active`` and ``commanded`` masks, `serve` also each vehicle's
-authority state, why, whether it was an obstacle, its input rate and its system id. The
+waypoints and the waypoint index at each sample) and ``criteria.json``. A flown run (`fly`,
+`serve`) adds ``flown.npz`` (:meth:`FlightRecorder.arrays`): who was fresh and commanded,
+each vehicle's authority state, why, whether it was an obstacle, its input rate, mode, bank
+and airspeed commands, and its system id (folders written before the view have only some of
+these, and `fly` folders then only the masks). The
 trajectory keeps only the vehicles heard at least once; ``flown.npz`` keeps every vehicle, so
 its columns are matched by the vehicles whose clock (``vehicle_time_s``) was ever known.
 """
@@ -70,14 +72,15 @@ class RecordedRun:
         if fp.is_file():
             with np.load(fp) as z:
                 raw = {k: z[k] for k in z.files}
-            kind = "serve" if "control" in raw else "fly"
+            kind = "fly" if summ.get("flown") else "serve"
             keep = np.ones(raw["active"].shape[1], dtype=bool)
             if raw["active"].shape[1] != n and "vehicle_time_s" in raw:
                 keep = np.isfinite(raw["vehicle_time_s"]).any(axis=0)
             if int(keep.sum()) == n and raw["active"].shape[0] == traj.t.shape[0]:
                 if "ids" in raw:
                     ids = [int(s) for s in raw["ids"][keep]]
-                for k in ("active", "commanded", "obstacle", "control", "why", "input_hz"):
+                for k in ("active", "commanded", "obstacle", "control", "why", "input_hz",
+                          "mode", "bank_cmd_rad", "airspeed_cmd_mps"):
                     if k in raw:
                         flown[k] = raw[k][:, keep]
         live = flown.get("active")
@@ -98,7 +101,8 @@ class RecordedRun:
             "switch_radius_m": None, "sensing_range_m": self.sensing_range_m,
             "separation_m": self.separation_m, "samples": self.n_samples,
             "duration_s": float(tr.t[-1]),
-            "bank": "implied by the yaw rate: atan(u r / g)",
+            "bank": "commanded" if "bank_cmd_rad" in self.flown
+            else "implied by the yaw rate: atan(u r / g)",
         }  # fmt: skip
 
     def frame(self, k: int) -> dict[str, Any]:
@@ -119,7 +123,10 @@ class RecordedRun:
             control=list(fl["control"][k]) if "control" in fl else None,
             why=list(fl["why"][k]) if "why" in fl else None,
             input_hz=fl["input_hz"][k] if "input_hz" in fl else None,
-            bank_deg=implied_bank_deg(tr.u[k], tr.r[k]),
+            mode=list(fl["mode"][k]) if "mode" in fl else None,
+            bank_deg=np.degrees(fl["bank_cmd_rad"][k]) if "bank_cmd_rad" in fl
+            else implied_bank_deg(tr.u[k], tr.r[k]),
+            airspeed_cmd_mps=fl["airspeed_cmd_mps"][k] if "airspeed_cmd_mps" in fl else None,
         )  # fmt: skip
         f["k"] = k
         return f

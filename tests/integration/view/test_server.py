@@ -173,3 +173,21 @@ def test_view_command_serves_a_recorded_run(sim_dir):
     finally:
         p.terminate()
         assert p.wait(timeout=10) == 0
+
+
+def test_a_fly_folder_holds_what_the_table_shows(tmp_path):
+    out = tmp_path / "fly"
+    subprocess.run([sys.executable, "-m", "swarm_guidance", "fly",
+                    str(ROOT / "scenarios" / "thesis" / "2d-run1.toml"), "--out", str(out),
+                    "--duration", "5", "--quiet", "--no-figures", "--base-port", "46760"],
+                   check=True, stdout=subprocess.DEVNULL, timeout=120)  # fmt: skip
+    r = RecordedRun.load(out)
+    assert r.kind == "fly"
+    assert r.meta()["bank"] == "commanded"
+    f = r.frame(r.n_samples - 1)
+    assert f["mode"] == ["GUIDED"] * 6
+    assert f["commanded"] == [True] * 6
+    assert f["control"] == ["commanded"] * 6
+    assert all(v is not None and 10.0 <= v <= 22.0 for v in f["airspeed_cmd_mps"])
+    assert all(v is not None and abs(v) <= 35.0 for v in f["bank_deg"])
+    assert len(f["edges"]) == 15

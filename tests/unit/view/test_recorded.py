@@ -71,7 +71,12 @@ def test_serve_run_matches_columns_of_heard_vehicles(sim_dir, tmp_path):
     control[:, 2] = "lost"
     why = np.full((K, n), "", dtype="<U32")
     why[:, 2] = "mode changed to RTL"
+    mode = np.full((K, n), "GUIDED", dtype="<U8")
+    mode[:, 2] = "RTL"
+    bank = np.full((K, n), 0.1)
+    bank[:, 2] = np.nan
     np.savez_compressed(tmp_path / "flown.npz", active=active, commanded=~obstacle,
+                        mode=mode, bank_cmd_rad=bank, airspeed_cmd_mps=np.full((K, n), 12.0),
                         vehicle_time_s=vt, service_time_s=np.arange(K, dtype=float),
                         input_hz=np.full((K, n), 25.0), ids=np.arange(11, 11 + n),
                         control=control, why=why, obstacle=obstacle)  # fmt: skip
@@ -87,6 +92,12 @@ def test_serve_run_matches_columns_of_heard_vehicles(sim_dir, tmp_path):
     assert all(2 not in e for e in f["edges"])
     assert len(f["edges"]) == 10
     assert f["input_hz"] == [25.0] * 6
+    assert f["mode"][2] == "RTL"
+    assert f["mode"][0] == "GUIDED"
+    assert f["bank_deg"][2] is None
+    assert f["bank_deg"][0] == 5.7
+    assert f["airspeed_cmd_mps"] == [12.0] * 6
+    assert r.meta()["bank"] == "commanded"
 
 
 def test_not_a_run(tmp_path):
