@@ -100,6 +100,8 @@ class LiveFeed:
         self._cond = threading.Condition()
         self._closed = False
         self.seq = 0  # frames made
+        self.errors = 0  # records that could not be made into a frame
+        self.last_error = ""
         self.data = b""  # the latest frame, encoded
         self.build_s: deque[float] = deque(maxlen=1000)  # time to make each frame, s
         self.series: deque[tuple[float, float | None, float | None, float | None]] = deque(
@@ -127,10 +129,16 @@ class LiveFeed:
             if self.events is not None:
                 lines = [f"{ev.t - self.started_s:7.1f} s  {ev.system_id}: {ev.text}"
                          for ev in list(self.events[-8:])]  # fmt: skip
-            f = frame_from_record(rec, self.sensing_range_m, self.informed_ids, lines)
-            f["seq"] = self.seq + 1
-            data = _dumps(f)
             sent = rec
+            try:
+                f = frame_from_record(rec, self.sensing_range_m, self.informed_ids, lines)
+                f["seq"] = self.seq + 1
+                data = _dumps(f)
+            except (AttributeError, TypeError, ValueError, IndexError) as e:
+                # a record the view cannot draw costs that frame, never the feed (or the tick)
+                self.errors += 1
+                self.last_error = f"{type(e).__name__}: {e}"
+                continue
             self.series.append((f["t"], f["lambda2"], f["V"], f["dmin"]))
             self.trail.append((f["t"], f["x"], f["y"]))
             with self._cond:

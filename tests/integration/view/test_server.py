@@ -11,6 +11,7 @@ import time
 import urllib.error
 import urllib.request
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -191,3 +192,23 @@ def test_a_fly_folder_holds_what_the_table_shows(tmp_path):
     assert all(v is not None and 10.0 <= v <= 22.0 for v in f["airspeed_cmd_mps"])
     assert all(v is not None and abs(v) <= 35.0 for v in f["bank_deg"])
     assert len(f["edges"]) == 15
+
+
+def test_what_the_tick_pays_for_the_view_is_a_publish_of_microseconds():
+    feed = LiveFeed({"name": "t"}, frozenset(), None)
+    try:
+        times = []
+        for k in range(2000):
+            rec = SimpleNamespace(k=k)  # not a TickRecord: the feed counts it and goes on
+            t0 = time.perf_counter()
+            feed.publish(rec)
+            times.append(time.perf_counter() - t0)
+        assert float(np.median(times)) < 50e-6
+        deadline = time.monotonic() + 5
+        while feed.errors == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert feed.errors >= 1
+        assert "AttributeError" in feed.last_error
+        assert feed._thread.is_alive()
+    finally:
+        feed.close()
