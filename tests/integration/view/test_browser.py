@@ -24,6 +24,21 @@ pytestmark = pytest.mark.skipif(chromium_path() is None,
                                 reason="chromium is not installed (make test installs it)")
 
 
+#: Pixels of the plan view in the informed, follower and (blended) edge colours.
+PIXELS = """(() => {
+  const c = document.getElementById('plan'), d = c.getContext('2d')
+    .getImageData(0, 0, c.width, c.height).data;
+  let informed = 0, follower = 0, edge = 0;
+  for (let i = 0; i < d.length; i += 4) {
+    const r = d[i], g = d[i + 1], b = d[i + 2];
+    if (r === 214 && g === 39 && b === 40) informed++;
+    else if (r === 31 && g === 119 && b === 180) follower++;
+    else if (g > r + 40 && g > b + 40) edge++;
+  }
+  return {informed, follower, edge};
+})()"""
+
+
 def _updates(d: dict[str, str]) -> int:
     return int(d.get("updates", "0"))
 
@@ -54,6 +69,11 @@ def test_live_page_of_a_six_aircraft_fly(tmp_path):
             assert later["waypoints"] == "2"
             assert float(later["t"]) > float(first["t"])  # the swarm moves on
             assert rate >= 5.0, rate
+            # and on the canvas itself: informed red, follower blue, the graph's green
+            px = b.evaluate(PIXELS)
+            assert px["informed"] > 20
+            assert px["follower"] > 40
+            assert px["edge"] > 20
             rows = b.evaluate("document.querySelectorAll('#vehicles tbody tr').length")
             assert rows == 6
             assert "GUIDED" in b.evaluate("document.getElementById('vehicles').textContent")
