@@ -13,7 +13,13 @@ if ! command -v apt-get >/dev/null 2>&1 || [ "$(id -u)" != 0 ]; then
 fi
 echo "installing Debian's chromium for the view's browser tests ..."
 export DEBIAN_FRONTEND=noninteractive
-apt-get update -qq
-# fonts-liberation: legible text in the page's screenshots
-apt-get install -y -qq --no-install-recommends chromium fonts-liberation >/dev/null
-command -v chromium
+# fonts-liberation: legible text in the page's screenshots; a second try for a mirror's hiccup
+for attempt in 1 2; do
+    if apt-get update -qq && \
+        apt-get install -y -qq --no-install-recommends chromium fonts-liberation >/dev/null; then
+        command -v chromium
+        exit 0
+    fi
+    sleep 5
+done
+echo "could not install chromium: the view's browser tests will be skipped" >&2
