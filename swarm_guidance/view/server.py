@@ -139,10 +139,10 @@ class LiveFeed:
                 self.errors += 1
                 self.last_error = f"{type(e).__name__}: {e}"
                 continue
-            self.series.append((f["t"], f["lambda2"], f["V"], f["dmin"]))
-            self.trail.append((f["t"], f["x"], f["y"]))
             with self._cond:
-                self.data = data  # before seq: a stream reads seq without the lock
+                self.series.append((f["t"], f["lambda2"], f["V"], f["dmin"]))
+                self.trail.append((f["t"], f["x"], f["y"]))
+                self.data = data
                 self.seq += 1
                 self._cond.notify_all()
             self.build_s.append(time.perf_counter() - t0)
@@ -163,8 +163,10 @@ class LiveFeed:
             return self.seq, self.data
 
     def history(self) -> dict[str, Any]:
-        s = list(self.series)
-        tr = list(self.trail)
+        """The charts' series so far and the trails' last TRAIL_S seconds."""
+        with self._cond:
+            s = list(self.series)
+            tr = list(self.trail)
         return {"t": [p[0] for p in s], "lambda2": [p[1] for p in s], "V": [p[2] for p in s],
                 "dmin": [p[3] for p in s],
                 "trail": {"t": [p[0] for p in tr], "x": [p[1] for p in tr],
