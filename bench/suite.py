@@ -401,8 +401,9 @@ def case_view(n_agents: int = 45, segment_s: float = 2.0, segments: int = 4) -> 
         links.close()
     on_a, off_a = np.array(on_t), np.array(off_t)
     med_on, med_off = float(np.median(on_a)), float(np.median(off_a))
-    r = Result(f"service tick, view on / off, {n_agents}", n_agents, None, med_on, med_off,
-               "the same ticks with the view off", "view on <= 1.2x view off (median)")
+    # the view-off ticks are the reference here, not a dense law: they go in the notes
+    r = Result(f"service tick, view on, {n_agents}", n_agents, None, med_on, None,
+               "against the same ticks with the view off", "view on <= 1.2x view off (median)")
     ratio = med_on / med_off
     r.met = ratio <= 1.2
     r.extra["ratio_median"] = round(ratio, 3)
