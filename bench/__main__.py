@@ -74,8 +74,11 @@ def _report(results: list[suite.Result], warm_s: float, total_s: float, quick: b
         "MAVLink network's 255 systems, the median of that computation alone (`guide`), "
         "against `guide` with the dense numpy law. The 10 000-agent "
         "case runs in a fresh process; its peak memory is that process's maximum resident set "
-        "(Python, numpy, numba and the logs included). The machine is shared: see the load "
-        "average above.",
+        "(Python, numpy, numba and the logs included). The view case times the service's "
+        "tick (telemetry handled, tick, record published) for 45 vehicles at 20 Hz on the "
+        "wall clock in alternating segments with the operator's view off and on (its feed "
+        "making frames, a reader on its event stream), and gives the ratio of the two. The "
+        "machine is shared: see the load average above.",
         "",
     ]
     return "\n".join(lines)
