@@ -715,14 +715,15 @@ def criterion_slack(key: str, value: float, limit: float) -> float:
 
 def rank(rows: list[dict[str, Any]], crit: list[str]) -> list[tuple[int, float, str, int]]:
     """The finished rows best first: (criteria passed, margin, tightest criterion, row index),
-    by criteria passed, then by margin, the smallest slack over the criteria that apply."""
+    by criteria passed, then by margin: the smallest slack over the criteria it passes (how
+    near it is to losing one; NaN if it passes none)."""
     out = []
     for k, r in enumerate(rows):
         passed, slacks = 0, []
         for c in crit:
-            if r.get(f"{c}_passed") is None:
+            if r.get(f"{c}_passed") is None or not bool(r[f"{c}_passed"]):
                 continue
-            passed += bool(r[f"{c}_passed"])
+            passed += 1
             sl = criterion_slack(c, r.get(f"{c}_value", math.nan), r.get(f"{c}_limit", math.nan))
             if math.isfinite(sl):
                 slacks.append((sl, c))
@@ -732,18 +733,26 @@ def rank(rows: list[dict[str, Any]], crit: list[str]) -> list[tuple[int, float, 
 
 
 def _best_set(sweep: Sweep, ok: list[dict[str, Any]], crit: list[str]) -> list[str]:
-    """The report's best set: the most criteria passed, then the largest margin."""
+    """The report's best set: the most criteria passed, then the widest margin."""
     ranked = rank(ok, crit)
     if not ranked or not sweep.swept:
         return []
     passed, margin, tight, k = ranked[0]
     best = ok[k]
-    applies = sum(best.get(f"{c}_passed") is not None for c in crit)
+    applies = [c for c in crit if best.get(f"{c}_passed") is not None]
     params = ", ".join(f"`{p} = {best.get(f'param:{p}')!r}`" for p in sweep.swept)
     lines = ["## Best set", "",
-             f"{params}: {passed} of {applies} criteria passed (run {best['index']}, "
-             f"{best['run_id']}); margin {margin:+.1%}, on {tight.replace('_', ' ', 1)} "
-             "(the smallest slack to a limit, relative to the limit).", ""]  # fmt: skip
+             f"{params}: {passed} of {len(applies)} criteria passed (run {best['index']}, "
+             f"{best['run_id']}); margin {margin:+.1%}, on {tight.replace('_', ' ')} (the "
+             "passed criterion nearest its limit, its slack relative to the limit).", ""]
+    def slack(c: str) -> float:
+        return criterion_slack(c, best.get(f"{c}_value", math.nan),
+                               best.get(f"{c}_limit", math.nan))  # fmt: skip
+
+    failing = [f"{c.replace('_', ' ')} ({slack(c):+.1%})"
+               for c in applies if not bool(best[f"{c}_passed"])]  # fmt: skip
+    if failing:
+        lines += ["Failed, by how far past the limit: " + ", ".join(failing) + ".", ""]
     if len(ranked) > 1:
         p2, m2, _t2, k2 = ranked[1]
         lines += [f"Next: run {ok[k2]['index']}, {p2} passed, margin {m2:+.1%}.", ""]

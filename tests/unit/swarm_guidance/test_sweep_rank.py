@@ -35,11 +35,11 @@ def test_rank_by_criteria_passed_then_margin():
     rows = [
         _row(2.2, 0.5, 0.05),  # all pass; tightest: c1 at +10 %
         _row(4.0, 0.85, 0.02),  # all pass; tightest: c2 at +15 % (c1 +100 %, c3 +80 %)
-        _row(6.0, 0.1, 0.5),   # c3 fails: ranks last whatever its other margins
+        _row(6.0, 0.1, 0.5),   # c3 fails: 2 passed, the nearer of them c2 at +90 %
         _row(3.0, 0.4, None),  # c3 does not apply: 2 of 2 passed, tightest c1 at +50 %
     ]  # fmt: skip
     ranked = rank(rows, crit)
-    assert [k for *_, k in ranked] == [1, 0, 3, 2]
+    assert [k for *_, k in ranked] == [1, 0, 2, 3]
     by = {k: (p, m, t) for p, m, t, k in ranked}
     assert by[0][0] == 3
     assert by[0][1] == pytest.approx(0.1)
@@ -47,9 +47,9 @@ def test_rank_by_criteria_passed_then_margin():
     assert by[1][1] == pytest.approx(0.15)
     assert by[1][2] == "c2_cohesion"
     assert by[2][0] == 2
-    assert by[2][1] == pytest.approx(-4.0)
-    assert by[2][2] == "c3_speed_consensus"
+    assert by[2][1] == pytest.approx(0.9)  # its failure is not its margin
+    assert by[2][2] == "c2_cohesion"
     assert by[3][0] == 2
     assert by[3][1] == pytest.approx(0.5)
     # a row where a criterion does not apply is ranked on those that do: 2 passed of 2 is
-    # behind 3 of 3, ahead of 2 of 3 with a failure
+    # behind 3 of 3, level with 2 of 3 and then by margin (+90 % before +50 %)
