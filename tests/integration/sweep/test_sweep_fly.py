@@ -26,4 +26,5 @@ def test_flown_points_on_two_workers_at_once(client, tmp_path):
     assert len({r["host"] for r in rows}) == 1
     report = (tmp_path / "out" / "report.md").read_text()
     assert "## Best set" in report  # the gain search names its best set and margin
-    assert "criteria passed" in report and "margin" in report
+    assert "criteria passed" in report
+    assert "margin" in report
