@@ -23,6 +23,7 @@ controller or the FDM.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -123,6 +124,7 @@ class FlightSim:
         dt_s: FDM and controller step, s.
         gains: controller gains; by default those of the aircraft type.
         wind: steady wind and turbulence.
+        threads: FDMs stepped at once in that many threads (see :class:`~flight_sim.fdm.FdmBank`).
     """
 
     def __init__(
@@ -133,13 +135,14 @@ class FlightSim:
         dt_s: float = 1.0 / 120.0,
         gains: Gains | None = None,
         wind: Wind | None = None,
+        threads: int = 1,
     ) -> None:
         self.n_aircraft = int(n_aircraft)
         self.home = (float(home[0]), float(home[1]), float(home[2]))
         self.aircraft = aircraft
         self.dt_s = float(dt_s)
         self.gains = gains or control.gains_for(aircraft)
-        self.bank = FdmBank(aircraft, self.n_aircraft, self.dt_s)
+        self.bank = FdmBank(aircraft, self.n_aircraft, self.dt_s, threads=threads)
         self.steps = 0
         n = self.n_aircraft
         g = self.gains
@@ -298,8 +301,28 @@ class FlightSim:
             raise SetpointError(f"aircraft index out of range 0..{self.n_aircraft - 1}: {index}")
         return idx
 
+    def _one(self, index: Index, value: ArrayLike) -> int | None:
+        """``index`` as an int when it names one aircraft and ``value`` is one finite number:
+        the setters then take a scalar path (an autopilot sets one aircraft at a time, many
+        times a second), storing what the array path would store. None otherwise."""
+        if (
+            type(index) is int
+            and 0 <= index < self.n_aircraft
+            and isinstance(value, float | int)
+            and math.isfinite(value)
+        ):
+            return index
+        return None
+
     def set_bank(self, index: Index, bank_rad: ArrayLike) -> None:
         """Hold bank ``bank_rad`` (positive right), limited to the aircraft's bank limit."""
+        k = self._one(index, bank_rad)
+        if k is not None:
+            lim = float(self.bank_limit_rad[k])
+            self.bank_cmd_rad[k] = min(max(float(bank_rad), -lim), lim)  # type: ignore[arg-type]
+            self.lateral_mode[k] = BANK
+            self._cmd = None
+            return
         i = self._idx(index)
         b = _finite("bank_rad", bank_rad)
         self.bank_cmd_rad[i] = control.clip(b, -self.bank_limit_rad[i], self.bank_limit_rad[i])
@@ -361,6 +384,12 @@ class FlightSim:
 
     def set_altitude(self, index: Index, alt_enu_m: ArrayLike) -> None:
         """Climb or descend to and hold ``alt_enu_m`` (ENU up about home, m)."""
+        k = self._one(index, alt_enu_m)
+        if k is not None:
+            self.alt_cmd_m[k] = alt_enu_m
+            self.vertical_mode[k] = ALTITUDE
+            self._cmd = None
+            return
         i = self._idx(index)
         self.alt_cmd_m[i] = _finite("alt_enu_m", alt_enu_m)
         self.vertical_mode[i] = ALTITUDE
@@ -386,6 +415,17 @@ class FlightSim:
     ) -> None:
         """Hold true airspeed ``airspeed_mps``, limited to the aircraft's speed range; with
         ``accel_mps2`` > 0 the command ramps at that rate, else it steps."""
+        k = self._one(index, airspeed_mps)
+        if k is not None and self._one(k, accel_mps2) is not None:
+            g = self.gains
+            v = min(max(float(airspeed_mps), g.v_min_mps), g.v_max_mps)  # type: ignore[arg-type]
+            if self.speed_mode[k] != AIRSPEED:
+                self.airspeed_cmd_mps[k] = self._fdm.airspeed_mps[k]
+            self.airspeed_target_mps[k] = v
+            self.airspeed_accel_mps2[k] = max(float(accel_mps2), 0.0)  # type: ignore[arg-type]
+            self.speed_mode[k] = AIRSPEED
+            self._cmd = None
+            return
         i = self._idx(index)
         v = control.clip(
             _finite("airspeed_mps", airspeed_mps), self.gains.v_min_mps, self.gains.v_max_mps
@@ -402,11 +442,21 @@ class FlightSim:
     def set_rudder_override(self, index: Index, rudder: ArrayLike) -> None:
         """Drive the rudder directly (normalised, positive yaws right) in place of turn
         coordination; NaN hands it back to the coordination loop."""
+        if type(index) is int and 0 <= index < self.n_aircraft and isinstance(rudder, float):
+            r = float(rudder)
+            self.rudder_override[index] = r if math.isnan(r) else min(max(r, -1.0), 1.0)
+            return
         i = self._idx(index)
         self.rudder_override[i] = control.clip(np.asarray(rudder, dtype=np.float64), -1.0, 1.0)
 
     def set_bank_limit(self, index: Index, bank_limit_rad: ArrayLike) -> None:
         """Per-aircraft bank limit (rad), at most the aircraft type's."""
+        k = self._one(index, bank_limit_rad)
+        if k is not None:
+            lim = abs(float(bank_limit_rad))  # type: ignore[arg-type]
+            self.bank_limit_rad[k] = min(lim, self.gains.bank_max_rad)
+            self._cmd = None
+            return
         i = self._idx(index)
         lim = np.abs(_finite("bank_limit_rad", bank_limit_rad))
         self.bank_limit_rad[i] = np.minimum(lim, self.gains.bank_max_rad)
