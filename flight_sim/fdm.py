@@ -15,6 +15,7 @@ body rates p, q, r in rad/s; ground velocity in NED, m/s; position geodetic (deg
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -207,7 +208,7 @@ class FdmBank:
         self._getters_flat = [get for getters in self._getters for get in getters]
         self.threads = max(1, min(threads, n_aircraft))
         bounds = np.linspace(0, n_aircraft, self.threads + 1).round().astype(int)
-        self._groups = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        self._groups = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
         self._pool = (
             ThreadPoolExecutor(self.threads - 1, thread_name_prefix="fdm")
             if self.threads > 1
