@@ -28,6 +28,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from flight_sim.autopilot import (
@@ -47,6 +48,7 @@ from flight_sim.autopilot import (
 )
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
+from mission.mavwire import DatagramDecoder
 
 Address = tuple[str, int]
 _Replies = list[mission_protocol.ProtocolMessage]
@@ -182,6 +184,25 @@ def signing_key(secret: str) -> bytes:
     return hashlib.sha256(text.encode()).digest()
 
 
+_ROWS: dict[int, tuple[Any, list[list[float]]]] = {}
+
+
+def _state_rows(sim: Any) -> list[list[float]]:
+    """Every aircraft's state as one row of Python floats (ENU velocity, yaw, lat, lon, alt,
+    ENU up, roll, pitch, p, q, r, airspeed, throttle), taken from ``sim.state()`` once per
+    simulated instant for all the aircraft's endpoints."""
+    st = sim.state()
+    cached = _ROWS.get(id(sim))
+    if cached is not None and cached[0] is st:
+        return cached[1]
+    rows: list[list[float]] = np.column_stack([
+        st.vel_enu_mps, st.yaw_rad, st.lat_deg, st.lon_deg, st.alt_m, st.pos_enu_m[:, 2],
+        st.roll_rad, st.pitch_rad, st.p_rps, st.q_rps, st.r_rps, st.airspeed_mps, st.throttle,
+    ]).tolist()  # fmt: skip
+    _ROWS[id(sim)] = (st, rows)
+    return rows
+
+
 def _ck(value: float, lo: int, hi: int) -> int:
     """Round to int and clamp into a MAVLink field's range; non-finite -> 0."""
     if not math.isfinite(value):
@@ -268,6 +289,7 @@ class MavlinkEndpoint:
         self.peer: Address | None = None
         self.mav = mavlink.MAVLink(None, srcSystem=autopilot.system_id, srcComponent=1)
         self.mav.robust_parsing = True
+        self._decoder = DatagramDecoder(self.mav)
         if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
@@ -326,15 +348,12 @@ class MavlinkEndpoint:
 
     def handle_datagram(self, data: bytes, addr: Address, now_s: float) -> None:
         """Decode one datagram from ``addr`` and act on every message in it."""
+        # A UDP datagram carries whole messages: whatever partial bytes one leaves are dropped.
         try:
-            msgs = self.mav.parse_buffer(data) or []
+            msgs = self._decoder.decode(data)
         except Exception:
             msgs = []
             self.ap.counters.bad_bytes += len(data)
-        # A UDP datagram carries whole messages: drop whatever partial bytes it left behind.
-        self.mav.buf = bytearray()
-        self.mav.buf_index = 0
-        self.mav.expected_length = mavlink.HEADER_LEN_V1 + 2
         for msg in msgs:
             if msg.get_type() == "BAD_DATA":
                 reason = str(getattr(msg, "reason", ""))
@@ -663,20 +682,19 @@ class MavlinkEndpoint:
         """This aircraft's state in MAVLink units, computed once per simulated instant."""
         if self._tele is not None and self._tele.now_s == now_s:
             return self._tele
-        st = self.ap.sim.state()
-        i = self.ap.index
-        e, n, u = (float(x) for x in st.vel_enu_mps[i])
-        yaw = float(st.yaw_rad[i])
+        (e, n, u, yaw, lat, lon, alt, up, roll, pitch, p, q, r, air, thr) = _state_rows(
+            self.ap.sim
+        )[self.ap.index]
         gs = math.hypot(e, n)
         yaw_deg = math.degrees(yaw) % 360.0
         i32 = 2**31 - 1
         self._tele = _Telemetry(
             now_s=now_s,
             boot_ms=_ck(now_s * 1000.0, 0, 2**32 - 1),
-            lat=_ck(float(st.lat_deg[i]) * 1e7, -i32 - 1, i32),
-            lon=_ck(float(st.lon_deg[i]) * 1e7, -i32 - 1, i32),
-            alt_mm=_ck(float(st.alt_m[i]) * 1000.0, -i32 - 1, i32),
-            rel_mm=_ck(float(st.pos_enu_m[i, 2]) * 1000.0, -i32 - 1, i32),
+            lat=_ck(lat * 1e7, -i32 - 1, i32),
+            lon=_ck(lon * 1e7, -i32 - 1, i32),
+            alt_mm=_ck(alt * 1000.0, -i32 - 1, i32),
+            rel_mm=_ck(up * 1000.0, -i32 - 1, i32),
             vn_cms=_ck(n * 100, -32768, 32767),
             ve_cms=_ck(e * 100, -32768, 32767),
             vd_cms=_ck(-u * 100, -32768, 32767),
@@ -686,14 +704,14 @@ class MavlinkEndpoint:
             yaw_rad=yaw,
             hdg_cdeg=_ck(yaw_deg * 100, 0, 35999),
             hdg_deg=_ck(yaw_deg, 0, 359),
-            roll_rad=float(st.roll_rad[i]),
-            pitch_rad=float(st.pitch_rad[i]),
-            p_rps=float(st.p_rps[i]),
-            q_rps=float(st.q_rps[i]),
-            r_rps=float(st.r_rps[i]),
-            airspeed_mps=float(st.airspeed_mps[i]),
-            alt_m=float(st.alt_m[i]),
-            throttle=float(st.throttle[i]),
+            roll_rad=roll,
+            pitch_rad=pitch,
+            p_rps=p,
+            q_rps=q,
+            r_rps=r,
+            airspeed_mps=air,
+            alt_m=alt,
+            throttle=thr,
         )
         return self._tele
 

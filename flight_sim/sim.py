@@ -418,10 +418,10 @@ class FlightSim:
         k = self._one(index, airspeed_mps)
         if k is not None and self._one(k, accel_mps2) is not None:
             g = self.gains
-            v = min(max(float(airspeed_mps), g.v_min_mps), g.v_max_mps)  # type: ignore[arg-type]
+            vk = min(max(float(airspeed_mps), g.v_min_mps), g.v_max_mps)  # type: ignore[arg-type]
             if self.speed_mode[k] != AIRSPEED:
                 self.airspeed_cmd_mps[k] = self._fdm.airspeed_mps[k]
-            self.airspeed_target_mps[k] = v
+            self.airspeed_target_mps[k] = vk
             self.airspeed_accel_mps2[k] = max(float(accel_mps2), 0.0)  # type: ignore[arg-type]
             self.speed_mode[k] = AIRSPEED
             self._cmd = None
@@ -453,8 +453,8 @@ class FlightSim:
         """Per-aircraft bank limit (rad), at most the aircraft type's."""
         k = self._one(index, bank_limit_rad)
         if k is not None:
-            lim = abs(float(bank_limit_rad))  # type: ignore[arg-type]
-            self.bank_limit_rad[k] = min(lim, self.gains.bank_max_rad)
+            lim_k = abs(float(bank_limit_rad))  # type: ignore[arg-type]
+            self.bank_limit_rad[k] = min(lim_k, self.gains.bank_max_rad)
             self._cmd = None
             return
         i = self._idx(index)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -222,6 +223,7 @@ class ClosedLoop:
         #: Aircraft indices whose link is cut: their datagrams are lost both ways.
         self.cut: set[int] = set()
         self.release: ReleaseReport | None = None  # what close() released
+        self._poller: tuple[tuple[int, ...], select.poll] | None = None
 
     def _io(self) -> None:
         """flight-sim's socket service (read, autopilot logic, telemetry), but datagrams to and
@@ -229,7 +231,10 @@ class ClosedLoop:
         link only: an aircraft's ground-station link (``runner.gcs_endpoints``) stays up."""
         now = self.sim.time_s
         r = self.runner
+        ready = self._ready()
         for i, ep in enumerate(r.endpoints):
+            if ep.fileno() not in ready:
+                continue
             if i in self.cut:
                 with contextlib.suppress(OSError):
                     while ep.sock.recvfrom(65535):
@@ -237,13 +242,26 @@ class ClosedLoop:
             else:
                 ep.poll(now)
         for ep in r.gcs_endpoints:
-            ep.poll(now)
+            if ep.fileno() in ready:
+                ep.poll(now)
         for ap in r.autopilots:
             ap.tick(now)
         live = [ep for i, ep in enumerate(r.endpoints) if i not in self.cut]
         for ep in live + r.gcs_endpoints:
             ep.tick(now)
             ep.send_due(now)
+
+    def _ready(self) -> set[int]:
+        """File descriptors of the aircraft's sockets with datagrams waiting (loopback
+        delivers a datagram as it is sent): only those are read."""
+        eps = self.runner.endpoints + self.runner.gcs_endpoints
+        fds = tuple(ep.fileno() for ep in eps)
+        if self._poller is None or self._poller[0] != fds:
+            p = select.poll()
+            for fd in fds:
+                p.register(fd, select.POLLIN)
+            self._poller = (fds, p)
+        return {fd for fd, _ in self._poller[1].poll(0)}
 
     def advance(self, seconds: float) -> None:
         """Fly the aircraft for ``seconds`` with their endpoints serviced as in flight-sim."""

@@ -25,6 +25,7 @@ os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing, needed for signing
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mission.mavwire import DatagramDecoder
 from swarm_guidance.errors import SwarmGuidanceError
 
 #: Receive buffer asked for on UDP links (the kernel may cap it at net.core.rmem_max).
@@ -103,13 +104,6 @@ class LinkCounters:
         return sum(self.dropped.values())
 
 
-def _reset_parser(m: Any) -> None:
-    """Drop whatever partial frame a MAVLink parser holds."""
-    m.buf = bytearray()
-    m.buf_index = 0
-    m.expected_length = mav.HEADER_LEN_V1 + 2
-
-
 class TlogWriter:
     """A telemetry log: each record is a big-endian uint64 of microseconds then the frame."""
 
@@ -169,6 +163,8 @@ class MavLinks:
                 conn.mav.signing.stream_timestamps = self._stream_timestamps
                 conn.mav.check_signature = functools.partial(check_signature, conn.mav)
             self.conns.append(conn)
+        # a datagram's frames in one pass (pymavlink's parser for anything unusual)
+        self._decoders = [DatagramDecoder(c.mav) for c in self.conns]
         self.names = list(connections)
         self.route: dict[int, int] = {}
         self.counters = LinkCounters()
@@ -198,15 +194,15 @@ class MavLinks:
                 return
             if not data:
                 return
+            dec = self._decoders[k]
             try:
-                msgs = conn.mav.parse_buffer(bytes(data)) or []
+                msgs = dec.decode(data)
             except Exception as e:  # pymavlink raises assorted errors on hostile bytes
                 self.counters.dropped[f"decode error: {type(e).__name__}"] += 1
                 msgs = []
-            if len(conn.mav.buf) > conn.mav.buf_index:
+            if dec.leftover:
                 # the parser still waits on the rest of a frame the datagram cut short
                 self.counters.dropped["truncated frame"] += 1
-            _reset_parser(conn.mav)
             for msg in msgs:
                 self._take(k, msg, out)
 

@@ -25,7 +25,6 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
-import pymap3d
 from numpy.typing import NDArray
 
 from mission.sequencing import SWITCH_RULES, advance_waypoint, reached
@@ -54,7 +53,7 @@ from swarm_guidance.service.setpoints import (
     compute_setpoints,
     integrate_altitude,
 )
-from swarm_guidance.service.telemetry import PositionFix, VehicleTrack
+from swarm_guidance.service.telemetry import LocalFrame, PositionFix, VehicleTrack
 from swarm_guidance.state import SwarmState
 
 Array = NDArray[np.float64]
@@ -418,6 +417,7 @@ class GuidanceService:
         self.last_record: TickRecord | None = None
         self.waypoint_times: list[float] = [math.nan] * config.waypoints_m.shape[0]
         self._ref = config.origin
+        self._frame = LocalFrame(config.origin)  # geodetic -> ENU about the origin
         self._lambda2_warm = graph.Lambda2Warm()  # λ2 of one tick starts from the last
         self._lambda2 = (0.0, -math.inf, -1)  # last λ2, when, over how many vehicles
         self.control = ControlLedger(
@@ -503,7 +503,7 @@ class GuidanceService:
             if not (-90 <= lat <= 90 and -180 <= lon <= 180):
                 tr.counters.rejected_position += 1
                 return
-            e, n, u = pymap3d.geodetic2enu(lat, lon, alt, *self._ref)
+            e, n, u = self._frame.enu(lat, lon, alt)
             vel = np.array([msg.vy, msg.vx, -msg.vz], dtype=float) * 0.01
             reboots = tr.counters.reboots
             taken = tr.update_position(PositionFix(np.array([e, n, u], dtype=float), vel,

@@ -29,6 +29,27 @@ REBOOT_BACKSTEP_S = 3.0
 RATE_WINDOW_S = 2.0
 
 
+class LocalFrame:
+    """Geodetic to the local ENU frame about ``origin`` (lat, lon deg, alt m), as
+    ``pymap3d.geodetic2enu`` computes it, with the ellipsoid and the origin's ECEF point
+    worked out once instead of at every fix (the same operations, the same numbers)."""
+
+    def __init__(self, origin: tuple[float, float, float]):
+        from pymap3d.ecef import geodetic2ecef, uvw2enu
+        from pymap3d.ellipsoid import Ellipsoid
+
+        self.origin = origin
+        self._ell = Ellipsoid.from_name("wgs84")
+        self._to_ecef, self._uvw2enu = geodetic2ecef, uvw2enu
+        self._o = geodetic2ecef(*origin, self._ell)
+
+    def enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+        x, y, z = self._to_ecef(lat_deg, lon_deg, alt_m, self._ell)
+        x0, y0, z0 = self._o
+        e, n, u = self._uvw2enu(x - x0, y - y0, z - z0, self.origin[0], self.origin[1])
+        return e, n, u
+
+
 @dataclass(frozen=True)
 class PositionFix:
     """One position / velocity report, already in the local ENU frame.
@@ -74,12 +95,16 @@ class VehicleTrack:
     def update_position(self, fix: PositionFix) -> bool:
         """Take a position fix if it is finite and plausible; carry the frame. True if taken."""
         p, v = fix.position_m, fix.velocity_mps
-        if not (
-            p.shape == (3,) and v.shape == (3,)
-            and np.all(np.isfinite(p)) and np.all(np.isfinite(v))
-            and np.all(np.abs(p[:2]) < MAX_ABS_LOCAL_M) and abs(p[2]) < MAX_ALT_M
-            and float(np.linalg.norm(v)) < MAX_SPEED_MPS and math.isfinite(fix.vehicle_time_s)
-        ):  # fmt: skip
+        ok = p.shape == (3,) and v.shape == (3,)
+        if ok:  # the checks on Python floats: a fix a vehicle, many times a second
+            (x, y, z), (vx, vy, vz) = p.tolist(), v.tolist()
+            ok = (
+                math.isfinite(x + y + z + vx + vy + vz)  # no NaN and no infinity
+                and abs(x) < MAX_ABS_LOCAL_M and abs(y) < MAX_ABS_LOCAL_M and abs(z) < MAX_ALT_M
+                and float(np.linalg.norm(v)) < MAX_SPEED_MPS
+                and math.isfinite(fix.vehicle_time_s)
+            )  # fmt: skip
+        if not ok:
             self.counters.rejected_position += 1
             return False
         if self.fix is not None and fix.vehicle_time_s < self.fix.vehicle_time_s:

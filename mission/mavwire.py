@@ -1,0 +1,216 @@
+"""MAVLink 2 datagrams decoded in one pass, with pymavlink's own message classes.
+
+pymavlink's parser takes a stream byte run by byte run (``parse_char``) and decodes each frame
+with generic code that looks everything up again per frame. A UDP datagram holds whole
+frames, so :class:`DatagramDecoder` splits it by the length bytes, checks every frame's CRC
+(CRC-16/MCRF4XX with the message's CRC extra) and signature, and unpacks the payload with a
+plan made once per message type. The messages are pymavlink's classes with the fields,
+header, buffer, CRC and signing state pymavlink's ``decode`` gives them, so nothing
+downstream can tell them apart.
+
+Only datagrams of well-formed MAVLink 2 frames of known types take this path. Anything else
+(MAVLink 1, a bad prefix, a bad length or CRC, an unknown message, a partial frame) goes,
+whole and untouched, to pymavlink's parser with robust parsing, which reports it as it always
+has. Signatures are checked by the connection's own ``check_signature`` (which may be
+replaced, as the guidance service replaces it), with pymavlink's counters and rules for
+unsigned input.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+try:  # pymavlink uses fastcrc itself when it is installed
+    from fastcrc import crc16 as _crc16
+
+    _mcrf4xx: Callable[[bytes, int], int] | None = _crc16.mcrf4xx
+except ImportError:  # pragma: no cover - fastcrc is a dependency
+    _mcrf4xx = None
+
+_HEADER = struct.Struct("<BBBBBBBHB")
+_CRC = struct.Struct("<H")
+_SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
+_SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
+_V2 = mavlink.PROTOCOL_MARKER_V2
+
+
+def _crc(data: bytes | bytearray) -> int:
+    if _mcrf4xx is not None:
+        return _mcrf4xx(bytes(data), 0xFFFF)
+    return int(mavlink.x25crc(data).crc)
+
+
+class _Plan:
+    """How to turn one message type's unpacked payload into its constructor's arguments."""
+
+    __slots__ = ("arrays", "cls", "crc_extra", "order", "size", "strings", "unpack")
+
+    def __init__(self, cls: Any) -> None:
+        self.cls = cls
+        self.crc_extra = int(cls.crc_extra)
+        self.size = int(cls.unpacker.size)
+        self.unpack = cls.unpacker.unpack
+        lengths, orders = list(cls.lengths), list(cls.orders)
+        # as MAVLink.decode: without arrays the wire fields in the constructor's order;
+        # with arrays, slices of them (char arrays unpack as one bytes field)
+        self.arrays = sum(lengths) != len(lengths)
+        if not self.arrays:
+            self.order: list[tuple[int, int]] = [(orders[i], 1) for i in range(len(orders))]
+        else:
+            self.order = [(sum(lengths[:o]), lengths[o]) for o in orders]
+        fmt = cls.unpacker.format
+        self.strings = "s" in (fmt if isinstance(fmt, str) else fmt.decode())
+
+    def fields(self, t: tuple[Any, ...]) -> list[Any]:
+        if not self.arrays:
+            out = [t[i] for i, _ in self.order]
+        else:
+            out = []
+            for tip, n in self.order:
+                f = t[tip]
+                out.append(f if n == 1 or isinstance(f, bytes) else list(t[tip : tip + n]))
+        if self.strings:
+            out = [f.rstrip(b"\x00") if isinstance(f, bytes) else f for f in out]
+        return out
+
+
+_PLANS: dict[int, _Plan] = {}
+
+
+def _plan(msg_id: int) -> _Plan | None:
+    p = _PLANS.get(msg_id)
+    if p is None:
+        cls = mavlink.mavlink_map.get(msg_id)
+        if cls is None:
+            return None
+        p = _PLANS[msg_id] = _Plan(cls)
+    return p
+
+
+class DatagramDecoder:
+    """Decodes datagrams for one pymavlink ``MAVLink`` instance (its signing state, its
+    ``check_signature`` and its parser, which takes what this path does not)."""
+
+    def __init__(self, mav: Any) -> None:
+        self.mav = mav
+
+    def _frames(self, data: bytes) -> list[tuple[int, int, int, int, _Plan]] | None:
+        """(start, end, header fields...) of each frame, or None if the datagram is not made
+        of well-formed MAVLink 2 frames of known types only. No side effects."""
+        out = []
+        k, n = 0, len(data)
+        while k < n:
+            if data[k] != _V2 or k + 12 > n:
+                return None
+            mlen, iflags = data[k + 1], data[k + 2]
+            if iflags & ~_SIGNED:
+                return None
+            end = k + 12 + mlen + (_SIG_LEN if iflags & _SIGNED else 0)
+            if end > n:
+                return None
+            msg_id = data[k + 7] | (data[k + 8] << 8) | (data[k + 9] << 16)
+            plan = _plan(msg_id)
+            if plan is None:
+                return None
+            body = k + 10 + mlen
+            crc = data[body] | (data[body + 1] << 8)
+            if _crc(data[k + 1 : body] + bytes((plan.crc_extra,))) != crc:
+                return None
+            out.append((k, end, msg_id, crc, plan))
+            k = end
+        return out
+
+    def decode(self, data: bytes | bytearray) -> list[Any]:
+        """Every message of one datagram, BAD_DATA ones included, as pymavlink's
+        ``parse_buffer`` on a fresh parser returns them."""
+        data = bytes(data)
+        self.leftover = False
+        frames = self._frames(data)
+        mav = self.mav
+        if frames is None:
+            return self._fallback(data)
+        mav.total_bytes_received += len(data)
+        sig = mav.signing
+        out = []
+        for start, end, msg_id, crc, plan in frames:
+            msgbuf = bytearray(data[start:end])
+            _, mlen, iflags, cflags, seq, src_sys, src_comp, _, _ = _HEADER.unpack_from(msgbuf)
+            signed = bool(iflags & _SIGNED)
+            if signed:
+                sig.sig_count += 1
+            sig_ok = False
+            if sig.secret_key is not None:
+                accept = False
+                if signed:
+                    sig_ok = bool(mav.check_signature(msgbuf, src_sys, src_comp))
+                    accept = sig_ok
+                    if sig_ok:
+                        sig.goodsig_count += 1
+                    else:
+                        sig.badsig_count += 1
+                    if not accept and sig.allow_unsigned_callback is not None:
+                        accept = sig.allow_unsigned_callback(mav, msg_id)
+                        if accept:
+                            sig.unsigned_count += 1
+                        else:
+                            sig.reject_count += 1
+                elif sig.allow_unsigned_callback is not None:
+                    accept = sig.allow_unsigned_callback(mav, msg_id)
+                    if accept:
+                        sig.unsigned_count += 1
+                    else:
+                        sig.reject_count += 1
+                if not accept:
+                    mav.total_receive_errors += 1
+                    mav.total_packets_received += 1
+                    out.append(mavlink.MAVLink_bad_data(msgbuf, "Invalid signature"))
+                    continue
+            tail = 2 + (_SIG_LEN if signed else 0)
+            payload = bytes(msgbuf[10 : 10 + mlen])
+            if mlen < plan.size:
+                payload += bytes(plan.size - mlen)  # MAVLink 2 drops trailing zeros
+            try:
+                m = plan.cls(*plan.fields(plan.unpack(payload[: plan.size])))
+            except Exception as e:  # as MAVLink.decode, which reports it as bad data
+                mav.total_receive_errors += 1
+                mav.total_packets_received += 1
+                out.append(mavlink.MAVLink_bad_data(
+                    msgbuf, f"Unable to instantiate MAVLink message of type {plan.cls} : {e}"))
+                continue  # fmt: skip
+            m._signed = sig_ok
+            if sig_ok:
+                m._link_id = msgbuf[-13]
+            m._msgbuf = msgbuf
+            m._payload = msgbuf[6:-tail]
+            m._crc = crc
+            m._header = mavlink.MAVLink_header(msg_id, iflags, cflags, mlen, seq, src_sys,
+                                               src_comp)  # fmt: skip
+            mav.total_packets_received += 1
+            out.append(m)
+        return out
+
+    def _fallback(self, data: bytes) -> list[Any]:
+        """pymavlink's own parser from a clean state, left clean (a datagram holds whole
+        frames: the rest of one cut short is dropped with it)."""
+        mav = self.mav
+        reset(mav)
+        try:
+            return list(mav.parse_buffer(data) or [])
+        finally:
+            self.leftover = len(mav.buf) > mav.buf_index
+            reset(mav)
+
+    leftover = False
+    """Whether the last datagram that took pymavlink's parser ended in a partial frame."""
+
+
+def reset(mav: Any) -> None:
+    """Drop whatever partial frame a pymavlink parser holds."""
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink.HEADER_LEN_V1 + 2
+
