@@ -1,7 +1,8 @@
 """`python -m bench` (`make bench`): the issue-6 benchmark suite; writes bench/RESULTS.md.
 
 Options: ``--quick`` runs every case on short durations (a smoke test, not the targets);
-``--only NAME[,NAME]`` picks cases (thesis, 1000, 10000, service, view); ``--out PATH`` the report.
+``--only NAME[,NAME]`` picks cases (thesis, 1000, 10000, service, view, fly); ``--out PATH`` the
+report. The fly cases use UDP on loopback (free ports are looked for).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 
 from bench import suite
 
-CASES = ("thesis", "1000", "10000", "service", "view")
+CASES = ("thesis", "1000", "10000", "service", "view", "fly")
 
 
 def _fmt(x: float | None, unit: str = "", digits: int = 3) -> str:
@@ -133,6 +134,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"    tick with the view on / off: {r.extra['ratio_median']:.3f} (median), "
               f"{r.extra['ratio_p99']:.3f} (p99); {r.extra['frames_per_s_received']} frames/s "
               "received", flush=True)  # fmt: skip
+    if "fly" in only:
+        from bench.fly import case_fly
+
+        done(case_fly(45, seconds=4.0 if q else 20.0, warm_s=2.0 if q else 3.0))
+        done(case_fly(250, seconds=1.0 if q else 5.0, warm_s=1.0 if q else 2.0))
     total = time.perf_counter() - t_start
     out = Path(args.out)
     out.write_text(_report(results, warm, total, q), encoding="utf-8")

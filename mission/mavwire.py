@@ -93,10 +93,17 @@ def _plan(msg_id: int) -> _Plan | None:
 
 class DatagramDecoder:
     """Decodes datagrams for one pymavlink ``MAVLink`` instance (its signing state, its
-    ``check_signature`` and its parser, which takes what this path does not)."""
+    ``check_signature`` and its parser, which takes what this path does not).
 
-    def __init__(self, mav: Any) -> None:
+    ``one_pass=False`` gives every datagram to pymavlink's parser (the benchmark's baseline).
+    """
+
+    #: The default of ``one_pass`` for new decoders.
+    one_pass_default = True
+
+    def __init__(self, mav: Any, one_pass: bool | None = None) -> None:
         self.mav = mav
+        self.one_pass = DatagramDecoder.one_pass_default if one_pass is None else one_pass
 
     def _frames(self, data: bytes) -> list[tuple[int, int, int, int, _Plan]] | None:
         """(start, end, header fields...) of each frame, or None if the datagram is not made
@@ -129,7 +136,7 @@ class DatagramDecoder:
         ``parse_buffer`` on a fresh parser returns them."""
         data = bytes(data)
         self.leftover = False
-        frames = self._frames(data)
+        frames = self._frames(data) if self.one_pass else None
         mav = self.mav
         if frames is None:
             return self._fallback(data)

@@ -124,6 +124,9 @@ class FlyOptions:
     start: str = "circling"
     #: The aircraft's low-level controller gains (None: the aircraft type's own).
     sim_gains: Gains | None = None
+    #: How often λ2 of the swarm's graph is recomputed (ServiceConfig.lambda2_period_s; None:
+    #: the service's default, every tick up to 400 vehicles). It is only recorded, never flown.
+    lambda2_period_s: float | None = None
 
     def __post_init__(self) -> None:
         if self.start not in START_KINDS:
@@ -198,6 +201,7 @@ class ClosedLoop:
             limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
             stream_rate_hz=opts.stream_rate_hz, vehicle=opts.vehicle,
+            lambda2_period_s=opts.lambda2_period_s,
         )  # fmt: skip
         self.tlog = None
         if out is not None and opts.tlog:

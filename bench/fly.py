@@ -1,0 +1,153 @@
+"""Flown runs over real UDP with real MAVLink (issue 12): `fly`'s real-time factor.
+
+Each case flies ``n`` JSBSim X8s through the guidance service in lock-step (``ClosedLoop``,
+as ``swarm-guidance fly`` does), first ``warm_s`` simulated seconds (the service takes every
+aircraft and loads its kernel), then ``seconds`` measured. Baselines in the same run: the same
+flight with every datagram decoded by pymavlink's own parser (the codec path before
+:mod:`mission.mavwire`), and the flight model alone (the same aircraft stepped with no MAVLink
+at all, the floor of any flown run).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import time
+import timeit
+from typing import Any
+
+import numpy as np
+
+from bench.cases import large_swarm, thesis_45
+from bench.suite import Result
+from mission.mavwire import DatagramDecoder, reset
+from swarm_guidance.scenario import Scenario
+
+
+def _free_base(n: int, start: int = 21000) -> int:
+    """A base port whose n ports 10 apart are all free on loopback (others may be flying)."""
+    for base in range(start, 60000 - 10 * n, 10 * n + 10):
+        socks = []
+        try:
+            for i in range(n):
+                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                socks.append(s)
+                s.bind(("127.0.0.1", base + 10 * i))
+            return base
+        except OSError:
+            continue
+        finally:
+            for s in socks:
+                s.close()
+    raise RuntimeError(f"no free block of {n} UDP ports on loopback")
+
+
+def _scenario(n: int) -> tuple[Scenario, float]:
+    """The scenario and the altitude offset it is flown at."""
+    if n == 45:
+        return thesis_45(), 100.0
+    return large_swarm(n, 60.0, 0.002, 25), -850.0  # the block's 1 000 m down to 150 m
+
+
+def _flight(n: int, warm_s: float, seconds: float, one_pass: bool) -> dict[str, Any]:
+    from swarm_guidance.service.fly import ClosedLoop, FlyOptions
+
+    sc, offset = _scenario(n)
+    # above 45 vehicles λ2 once a second: recomputed every tick it is most of a 250-vehicle
+    # tick, and it is only recorded (docs/speed.md)
+    opts = FlyOptions(base_port=_free_base(n), altitude_offset_m=offset, tlog=False,
+                      lambda2_period_s=None if n <= 45 else 1.0)
+    before = DatagramDecoder.one_pass_default
+    DatagramDecoder.one_pass_default = one_pass
+    try:
+        loop = ClosedLoop(sc, opts)
+        try:
+            loop.run(warm_s)
+            k0 = len(loop.tick_total_s)
+            sim0, wall0, cpu0 = loop.sim.time_s, time.perf_counter(), time.process_time()
+            loop.run(seconds)
+            wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+            sim = loop.sim.time_s - sim0
+            rec = loop.service.last_record
+            commanded = int(rec.commanded.sum()) if rec is not None else 0
+            total = np.array(loop.tick_total_s[k0:])
+            compute = np.array(loop.tick_compute_s[k0:])
+        finally:
+            loop.close()
+    finally:
+        DatagramDecoder.one_pass_default = before
+    return {"wall_s": wall, "cpu_s": cpu, "sim_s": sim, "commanded": commanded,
+            "tick_total_ms": float(np.median(total)) * 1e3,
+            "tick_compute_ms": float(np.median(compute)) * 1e3}  # fmt: skip
+
+
+def _model_only(n: int, seconds: float) -> float:
+    """Wall time of the n aircraft's flight model and low-level controllers alone."""
+    from flight_sim.sim import FlightSim
+    from swarm_guidance.service.fly import aircraft_start
+
+    sc, offset = _scenario(n)
+    sim = FlightSim(n)
+    pos = sc.initial.R + np.array([0.0, 0.0, offset])
+    start = aircraft_start("circling", pos, sc.initial.T, sc.initial.u)
+    sim.place(start.pos_enu_m, start.course_rad, start.airspeed_mps, start.center_en_m,
+              start.direction)  # fmt: skip
+    sim.step(12)
+    steps = round(seconds / sim.dt_s)
+    t0 = time.perf_counter()
+    sim.step(steps)
+    return time.perf_counter() - t0
+
+
+def decode_us() -> tuple[float, float]:
+    """Microseconds per message to decode a signed datagram of GLOBAL_POSITION_INT, ATTITUDE
+    and VFR_HUD: pymavlink's parser, then mavwire's one pass (signature check included)."""
+    from pymavlink.dialects.v20 import ardupilotmega as mav
+
+    key = bytes(range(32))
+    tx = mav.MAVLink(None, srcSystem=3, srcComponent=1)
+    tx.signing.secret_key, tx.signing.sign_outgoing, tx.signing.timestamp = key, True, 10**12
+    msgs = [tx.global_position_int_encode(1, 2, 3, 4, 5, 6, 7, 8, 9),
+            tx.attitude_encode(1, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6),
+            tx.vfr_hud_encode(1.0, 2.0, 3, 4, 5.0, 6.0)]  # fmt: skip
+    data = b"".join(m.pack(tx) for m in msgs)
+    rx = mav.MAVLink(None)
+    rx.robust_parsing = True
+    rx.signing.secret_key = key
+    rx.check_signature = lambda *a: True  # the same check either way; replays allowed here
+    one = DatagramDecoder(rx)
+
+    def theirs() -> None:
+        rx.parse_buffer(data)
+        reset(rx)
+
+    reps = 2000
+    t_theirs = min(timeit.repeat(theirs, number=reps, repeat=3)) / reps / 3 * 1e6
+    t_ours = min(timeit.repeat(lambda: one.decode(data), number=reps, repeat=3)) / reps / 3 * 1e6
+    return t_theirs, t_ours
+
+
+def case_fly(n: int, seconds: float, warm_s: float = 3.0) -> Result:
+    """`fly` with n aircraft: measured seconds against the pymavlink-parser baseline and the
+    flight model alone, all in this run."""
+    new = _flight(n, warm_s, seconds, one_pass=True)
+    old = _flight(n, warm_s, seconds, one_pass=False)
+    model = _model_only(n, seconds)
+    target = 10.0 if n <= 45 else 1.0
+    r = Result(f"fly, {n} aircraft", n, new["sim_s"], new["wall_s"], old["wall_s"],
+               "the same flight, every datagram through pymavlink's parser",
+               f">= {target:g}x real time")  # fmt: skip
+    r.met = (r.ratio or 0.0) >= target
+    r.extra["real_time_cpu"] = round(new["sim_s"] / new["cpu_s"], 2)
+    r.extra["real_time_pymavlink_parser"] = round(old["sim_s"] / old["wall_s"], 2)
+    r.extra["real_time_model_only"] = round(new["sim_s"] / model, 2)
+    r.extra["model_share_of_wall"] = round(model / new["wall_s"], 3)
+    r.extra["tick_total_ms"] = round(new["tick_total_ms"], 2)
+    r.extra["tick_compute_ms"] = round(new["tick_compute_ms"], 2)
+    r.extra["tick_total_ms_pymavlink_parser"] = round(old["tick_total_ms"], 2)
+    r.extra["commanded_at_end"] = new["commanded"]
+    with contextlib.suppress(Exception):
+        theirs, ours = decode_us()
+        r.extra["decode_us_per_msg_pymavlink"] = round(theirs, 2)
+        r.extra["decode_us_per_msg_one_pass"] = round(ours, 2)
+    return r
