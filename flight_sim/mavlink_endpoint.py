@@ -25,8 +25,7 @@ import math
 import socket
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -48,7 +47,7 @@ from flight_sim.autopilot import (
 )
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
-from mission.mavwire import DatagramDecoder
+from mission.mavwire import DatagramDecoder, frame
 
 Address = tuple[str, int]
 _Replies = list[mission_protocol.ProtocolMessage]
@@ -136,8 +135,7 @@ _SENSORS = (
 reported healthy, as ArduPilot does while no fence is breached)."""
 
 
-@dataclass(frozen=True)
-class _Telemetry:
+class _Telemetry(NamedTuple):
     """One aircraft's state in the units of the MAVLink fields (see ``_telemetry``)."""
 
     now_s: float
@@ -577,7 +575,17 @@ class MavlinkEndpoint:
         if self.peer is None and not self.outs:
             return
         self.mav.srcSystem = self.ap.system_id  # SYSID_THISMAV may be set over another link
-        buf = msg.pack(self.mav)
+        self._queue(msg.pack(self.mav))
+
+    def _send_fields(self, cls: Any, wire_values: tuple[Any, ...]) -> None:
+        """:meth:`send` of a ``cls`` message given by its field values in wire order, packed
+        without a message object (:func:`mission.mavwire.frame`: the same bytes)."""
+        if self.peer is None and not self.outs:
+            return
+        self.mav.srcSystem = self.ap.system_id
+        self._queue(frame(self.mav, cls, wire_values))
+
+    def _queue(self, buf: bytes) -> None:
         self.mav.seq = (self.mav.seq + 1) % 256
         self.sent += 1
         if len(self._out) + len(buf) > MAX_DATAGRAM:
@@ -722,25 +730,23 @@ class MavlinkEndpoint:
             return
         t = self._telemetry(now_s)
         m = self.mav
+        # the three streams the service asks for fast: packed from their fields in wire order
         if msg_id == GLOBAL_POSITION_INT:
-            self.send(
-                m.global_position_int_encode(
-                    t.boot_ms, t.lat, t.lon, t.alt_mm, t.rel_mm, t.vn_cms, t.ve_cms, t.vd_cms,
-                    t.hdg_cdeg,
-                )
+            self._send_fields(
+                mavlink.MAVLink_global_position_int_message,
+                (t.boot_ms, t.lat, t.lon, t.alt_mm, t.rel_mm, t.vn_cms, t.ve_cms, t.vd_cms,
+                 t.hdg_cdeg),
             )  # fmt: skip
         elif msg_id == ATTITUDE:
-            self.send(
-                m.attitude_encode(
-                    t.boot_ms, t.roll_rad, t.pitch_rad, t.yaw_rad, t.p_rps, t.q_rps, t.r_rps
-                )
+            self._send_fields(
+                mavlink.MAVLink_attitude_message,
+                (t.boot_ms, t.roll_rad, t.pitch_rad, t.yaw_rad, t.p_rps, t.q_rps, t.r_rps),
             )
         elif msg_id == VFR_HUD:
-            self.send(
-                m.vfr_hud_encode(
-                    t.airspeed_mps, t.gs_mps, t.hdg_deg, _ck(t.throttle * 100.0, 0, 100),
-                    t.alt_m, t.climb_mps,
-                )
+            self._send_fields(  # wire order: airspeed, groundspeed, alt, climb, heading, throttle
+                mavlink.MAVLink_vfr_hud_message,
+                (t.airspeed_mps, t.gs_mps, t.alt_m, t.climb_mps, t.hdg_deg,
+                 _ck(t.throttle * 100.0, 0, 100)),
             )  # fmt: skip
         elif msg_id == GPS_RAW_INT:
             self.send(

@@ -1,4 +1,5 @@
-"""MAVLink 2 datagrams decoded in one pass, with pymavlink's own message classes.
+"""MAVLink 2 datagrams decoded in one pass, with pymavlink's own message classes, and frames
+packed without message objects.
 
 pymavlink's parser takes a stream byte run by byte run (``parse_char``) and decodes each frame
 with generic code that looks everything up again per frame. A UDP datagram holds whole
@@ -14,12 +15,17 @@ whole and untouched, to pymavlink's parser with robust parsing, which reports it
 has. Signatures are checked by the connection's own ``check_signature`` (which may be
 replaced, as the guidance service replaces it), with pymavlink's counters and rules for
 unsigned input.
+
+:func:`frame` packs the frame ``msg.pack(mav)`` would, byte for byte (signature included),
+straight from the field values in wire order, for a sender that streams the same few
+messages many times a second and needs only the bytes.
 """
 
 from __future__ import annotations
 
+import hashlib
 import struct
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -221,3 +227,29 @@ def reset(mav: Any) -> None:
     mav.buf_index = 0
     mav.expected_length = mavlink.HEADER_LEN_V1 + 2
 
+
+
+_SIGN_HEAD = struct.Struct("<BQ")
+
+
+def frame(mav: Any, cls: Any, wire_values: Sequence[Any]) -> bytes:
+    """The frame of a ``cls`` message (a pymavlink class without arrays or char fields) whose
+    fields are ``wire_values`` in wire order (``cls.ordered_fieldnames``), as
+    ``cls(...).pack(mav)`` makes it: MAVLink 2, ``mav``'s sequence number and source, signed
+    if ``mav`` signs (its signing timestamp moves on by one, as pymavlink's does)."""
+    payload = cls.unpacker.pack(*wire_values)
+    plen = len(payload)
+    while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 drops trailing zeros
+        plen -= 1
+    sig = mav.signing
+    signed = bool(sig.sign_outgoing)
+    mid = cls.id
+    head = _HEADER.pack(_V2, plen, _SIGNED if signed else 0, 0, mav.seq, mav.srcSystem,
+                        mav.srcComponent, mid & 0xFFFF, mid >> 16)  # fmt: skip
+    body = head + payload[:plen]
+    out = body + _CRC.pack(_crc(body[1:] + bytes((cls.crc_extra,))))
+    if signed:
+        out += _SIGN_HEAD.pack(sig.link_id, sig.timestamp)[:7]
+        out += hashlib.sha256(sig.secret_key + out).digest()[:6]
+        sig.timestamp += 1
+    return out
