@@ -205,7 +205,8 @@ def _ck(value: float, lo: int, hi: int) -> int:
     """Round to int and clamp into a MAVLink field's range; non-finite -> 0."""
     if not math.isfinite(value):
         return 0
-    return int(min(max(round(value), lo), hi))
+    r = round(value)
+    return lo if r < lo else hi if r > hi else r
 
 
 class SharedMission:

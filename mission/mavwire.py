@@ -149,14 +149,15 @@ class DatagramDecoder:
         mav.total_bytes_received += len(data)
         sig = mav.signing
         out = []
+        keyed = sig.secret_key is not None
         for start, end, msg_id, crc, plan in frames:
             msgbuf = bytearray(data[start:end])
-            _, mlen, iflags, cflags, seq, src_sys, src_comp, _, _ = _HEADER.unpack_from(msgbuf)
+            mlen, iflags, cflags, seq, src_sys, src_comp = data[start + 1 : start + 7]
             signed = bool(iflags & _SIGNED)
             if signed:
                 sig.sig_count += 1
             sig_ok = False
-            if sig.secret_key is not None:
+            if keyed:
                 accept = False
                 if signed:
                     sig_ok = bool(mav.check_signature(msgbuf, src_sys, src_comp))
@@ -183,7 +184,7 @@ class DatagramDecoder:
                     out.append(mavlink.MAVLink_bad_data(msgbuf, "Invalid signature"))
                     continue
             tail = 2 + (_SIG_LEN if signed else 0)
-            payload = bytes(msgbuf[10 : 10 + mlen])
+            payload = data[start + 10 : start + 10 + mlen]
             if mlen < plan.size:
                 payload += bytes(plan.size - mlen)  # MAVLink 2 drops trailing zeros
             try:
