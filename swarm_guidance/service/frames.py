@@ -64,29 +64,30 @@ def parallel_transport(
 
 
 def transport_one(frame: tuple[Array, Array, Array], T_new: Array) -> tuple[Array, Array, Array]:
-    """:func:`parallel_transport` of a single frame ((3,) vectors), without array overhead."""
+    """:func:`parallel_transport` of a single frame ((3,) vectors), without array overhead
+    (a fix a vehicle, many times a second: plain floats, written out per component)."""
     T0, N0, _ = frame
-    t0 = [float(x) for x in T0]
-    tn = [float(x) for x in T_new]
-    s = math.sqrt(tn[0] ** 2 + tn[1] ** 2 + tn[2] ** 2)
-    tn = [x / s for x in tn]
-    k = [t0[1] * tn[2] - t0[2] * tn[1], t0[2] * tn[0] - t0[0] * tn[2],
-         t0[0] * tn[1] - t0[1] * tn[0]]  # fmt: skip
-    c = t0[0] * tn[0] + t0[1] * tn[1] + t0[2] * tn[2]
-    sin = math.sqrt(k[0] ** 2 + k[1] ** 2 + k[2] ** 2)
-    n = [float(x) for x in N0]
+    a0, a1, a2 = T0.tolist()
+    t0, t1, t2 = np.asarray(T_new, dtype=np.float64).tolist()
+    s = math.sqrt(t0**2 + t1**2 + t2**2)
+    t0, t1, t2 = t0 / s, t1 / s, t2 / s
+    k0, k1, k2 = a1 * t2 - a2 * t1, a2 * t0 - a0 * t2, a0 * t1 - a1 * t0
+    c = a0 * t0 + a1 * t1 + a2 * t2
+    sin = math.sqrt(k0**2 + k1**2 + k2**2)
+    n0, n1, n2 = N0.tolist()
     if c <= -1.0 + 1e-12 and sin < 1e-6:
         pass  # reversed: half a turn about N, N stays
     else:
-        kv = k[0] * n[0] + k[1] * n[1] + k[2] * n[2]
-        kxn = [k[1] * n[2] - k[2] * n[1], k[2] * n[0] - k[0] * n[2], k[0] * n[1] - k[1] * n[0]]
-        n = [n[i] * c + kxn[i] + k[i] * kv / (1.0 + c) for i in range(3)]
-    d = n[0] * tn[0] + n[1] * tn[1] + n[2] * tn[2]
-    n = [n[i] - d * tn[i] for i in range(3)]
-    m = math.sqrt(n[0] ** 2 + n[1] ** 2 + n[2] ** 2)
-    n = [x / m for x in n]
-    b = [tn[1] * n[2] - tn[2] * n[1], tn[2] * n[0] - tn[0] * n[2], tn[0] * n[1] - tn[1] * n[0]]
-    return np.array(tn), np.array(n), np.array(b)
+        kv = k0 * n0 + k1 * n1 + k2 * n2
+        x0, x1, x2 = k1 * n2 - k2 * n1, k2 * n0 - k0 * n2, k0 * n1 - k1 * n0  # k x n
+        n0, n1, n2 = (n0 * c + x0 + k0 * kv / (1.0 + c), n1 * c + x1 + k1 * kv / (1.0 + c),
+                      n2 * c + x2 + k2 * kv / (1.0 + c))  # fmt: skip
+    d = n0 * t0 + n1 * t1 + n2 * t2
+    n0, n1, n2 = n0 - d * t0, n1 - d * t1, n2 - d * t2
+    m = math.sqrt(n0**2 + n1**2 + n2**2)
+    n0, n1, n2 = n0 / m, n1 / m, n2 / m
+    b = [t1 * n2 - t2 * n1, t2 * n0 - t0 * n2, t0 * n1 - t1 * n0]
+    return np.array([t0, t1, t2]), np.array([n0, n1, n2]), np.array(b)
 
 
 def dead_reckon(R: Array, velocity: Array, age_s: Array) -> Array:
