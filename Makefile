@@ -3,6 +3,8 @@ PY ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+# The tests use the real rerun-sdk (the optional extra `rerun`, about 190 MB); demo goes without.
+RERUN_STAMP := $(VENV)/.installed-rerun
 
 .PHONY: demo test bench lint reproduce clean
 
@@ -12,13 +14,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
+$(RERUN_STAMP): pyproject.toml $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,rerun]'
+	touch $(RERUN_STAMP)
+
 venv: $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/swarm-guidance fly scenarios/thesis/2d-run1.toml --out runs/demo --compare --quiet
 	@echo "figures: runs/demo/flown/figures, runs/demo/kinematic/figures; comparison: runs/demo/COMPARE.md"
 
-test: $(STAMP)
+test: $(RERUN_STAMP)
 	bash .ci/ensure-chromium.sh
 	$(BIN)/python -m pytest -q tests
 

@@ -52,13 +52,13 @@ def _rerun() -> Any:
     return rerun
 
 
-def write_rrd(run: Any, path: str | Path, *, every: int = 1, rr: Any = None) -> Path:
+def write_rrd(run: Any, path: str | Path, *, every: int = 1) -> Path:
     """Write a :class:`swarm_guidance.view.recorded.RecordedRun` as a Rerun recording.
 
-    every: write every k-th sample (at least as many as keep MAX_SAMPLES); rr: the rerun
-    module (default: imported; a test may pass a fake).
+    every: write every k-th sample (at least as many as keep MAX_SAMPLES). The file is
+    complete, footer included, when this returns.
     """
-    rr = rr if rr is not None else _rerun()
+    rr = _rerun()
     p = Path(path)
     n_k = run.n_samples
     step = max(int(every), math.ceil(n_k / MAX_SAMPLES), 1)
@@ -111,4 +111,5 @@ def write_rrd(run: Any, path: str | Path, *, every: int = 1, rr: Any = None) -> 
             if v is not None:
                 rec.log(f"plots/{name}", rr.Scalars(float(v)))
     rec.flush()
+    rec.disconnect()  # the footer (rerun's chunk index) is written when the file closes
     return p
