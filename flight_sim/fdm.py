@@ -5,19 +5,13 @@ and throttle commands, steps every FDM by one ``dt`` and gathers the state into
 :class:`FdmState`, a struct of ``(n_aircraft,)`` arrays in SI units. Property nodes are looked up
 once, so a step costs one ``run()`` plus a few node reads per aircraft.
 
-With ``threads`` > 1 the FDMs are stepped in that many contiguous groups at once: JSBSim's
-``run()`` releases the GIL, and each FDM is independent of the others, so the states are the
-same bit for bit as when stepped one after another (docs/speed.md).
-
 Frames: attitude is the aircraft body frame against local NED (roll φ, pitch θ, yaw ψ, rad);
 body rates p, q, r in rad/s; ground velocity in NED, m/s; position geodetic (deg, m AMSL).
 """
 
 from __future__ import annotations
 
-import itertools
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -175,14 +169,9 @@ class FdmBank:
         aircraft: model name, this project's (``x8``) or one shipped with JSBSim (``c172x``).
         n_aircraft: how many.
         dt_s: FDM step, s (1/120 by default).
-        threads: FDMs stepped at once in that many threads (1: one after another here). On an
-            idle machine two threads step 45 X8s about 1.5 times as fast; on a busy one they
-            gain nothing, so it is not the default (docs/speed.md).
     """
 
-    def __init__(
-        self, aircraft: str, n_aircraft: int, dt_s: float = 1.0 / 120.0, threads: int = 1
-    ) -> None:
+    def __init__(self, aircraft: str, n_aircraft: int, dt_s: float = 1.0 / 120.0) -> None:
         if n_aircraft < 0:
             raise AircraftError(f"n_aircraft must be >= 0, got {n_aircraft}")
         self.aircraft = aircraft
@@ -206,14 +195,6 @@ class FdmBank:
             self._add_exec()
         self.n_aircraft = n_aircraft
         self._getters_flat = [get for getters in self._getters for get in getters]
-        self.threads = max(1, min(threads, n_aircraft))
-        bounds = np.linspace(0, n_aircraft, self.threads + 1).round().astype(int)
-        self._groups = [(int(a), int(b)) for a, b in itertools.pairwise(bounds)]
-        self._pool = (
-            ThreadPoolExecutor(self.threads - 1, thread_name_prefix="fdm")
-            if self.threads > 1
-            else None
-        )
 
     def _add_exec(self) -> None:
         fdm = jsbsim.FGFDMExec(jsbsim.get_default_root_dir(), None)
@@ -273,31 +254,14 @@ class FdmBank:
         throttle in [0, 1], then advance every FDM by ``dt_s``. Non-finite entries are
         replaced by 0 (surfaces) so no NaN ever reaches JSBSim."""
         cmd = np.where(np.isfinite(surfaces), surfaces, 0.0).tolist()
-        if self._pool is None:
-            self._step_group(cmd, 0, self.n_aircraft)
-            return
-        # the other groups in the pool's threads, the first here; JSBSim runs without the GIL
-        futures = [self._pool.submit(self._step_group, cmd, a, b) for a, b in self._groups[1:]]
-        self._step_group(cmd, *self._groups[0])
-        for f in futures:
-            f.result()
-
-    def _step_group(self, cmd: list[list[float]], start: int, stop: int) -> None:
-        """Write the commands of aircraft ``start:stop`` and run their FDMs one step."""
         for (aileron, elevator, rudder, throttle, run), (a, e, r, t) in zip(
-            self._ops[start:stop], cmd[start:stop], strict=True
+            self._ops, cmd, strict=True
         ):
             aileron(a)
             elevator(e)
             rudder(r)
             throttle(t)
             run()
-
-    def close(self) -> None:
-        """Stop the stepping threads (the FDMs stay readable)."""
-        if self._pool is not None:
-            self._pool.shutdown(wait=True)
-            self._pool = None
 
     def freeze(self, index: int, row: FloatArray) -> None:
         """Stop aircraft ``index`` (a crash): its FDM no longer runs and :meth:`read` reports

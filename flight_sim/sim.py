@@ -124,7 +124,6 @@ class FlightSim:
         dt_s: FDM and controller step, s.
         gains: controller gains; by default those of the aircraft type.
         wind: steady wind and turbulence.
-        threads: FDMs stepped at once in that many threads (see :class:`~flight_sim.fdm.FdmBank`).
     """
 
     def __init__(
@@ -135,14 +134,13 @@ class FlightSim:
         dt_s: float = 1.0 / 120.0,
         gains: Gains | None = None,
         wind: Wind | None = None,
-        threads: int = 1,
     ) -> None:
         self.n_aircraft = int(n_aircraft)
         self.home = (float(home[0]), float(home[1]), float(home[2]))
         self.aircraft = aircraft
         self.dt_s = float(dt_s)
         self.gains = gains or control.gains_for(aircraft)
-        self.bank = FdmBank(aircraft, self.n_aircraft, self.dt_s, threads=threads)
+        self.bank = FdmBank(aircraft, self.n_aircraft, self.dt_s)
         self.steps = 0
         n = self.n_aircraft
         g = self.gains
