@@ -32,7 +32,7 @@ from swarm_guidance.service.service import (
     TickRecord,
 )
 from swarm_guidance.service.setpoints import VehicleLimits
-from swarm_guidance.simulate import Trajectory
+from swarm_guidance.simulate import Obstacles, Trajectory
 
 if TYPE_CHECKING:
     from flight_sim.control import Gains
@@ -68,6 +68,11 @@ def aircraft_start(kind: str, pos_enu_m: np.ndarray, tangent_enu: np.ndarray,
         center_en_m=pos_enu_m[:, :2] + START_STRAIGHT_RADIUS_M * left,
         direction=np.full(n, -1.0),  # the centre on the left: counter-clockwise
     )
+
+
+def _lifted(ob: Obstacles | None, lift: np.ndarray) -> Obstacles | None:
+    """The scenario's obstacles at the altitude the aircraft fly it (``altitude_offset_m``)."""
+    return None if ob is None else replace(ob, position_m=ob.position_m + lift)
 
 
 def x8_limits() -> VehicleLimits:
@@ -186,7 +191,8 @@ class ClosedLoop:
         self.runner = SwarmRunner(self.sim, rc)
         pos = sc.initial.R + np.array([0.0, 0.0, opts.altitude_offset_m])
         self.runner.start_on_rings(aircraft_start(opts.start, pos, sc.initial.T, sc.initial.u))
-        waypoints = sc.waypoints_m + np.array([0.0, 0.0, opts.altitude_offset_m])
+        lift = np.array([0.0, 0.0, opts.altitude_offset_m])
+        waypoints = sc.waypoints_m + lift
         if sc.model == "2d":
             waypoints[:, 2] = pos[0, 2]
         self.waypoints = waypoints
@@ -201,7 +207,7 @@ class ClosedLoop:
             limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
             stream_rate_hz=opts.stream_rate_hz, vehicle=opts.vehicle,
-            lambda2_period_s=opts.lambda2_period_s,
+            lambda2_period_s=opts.lambda2_period_s, obstacles=_lifted(sc.obstacles, lift),
         )  # fmt: skip
         self.tlog = None
         if out is not None and opts.tlog:

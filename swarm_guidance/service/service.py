@@ -54,6 +54,7 @@ from swarm_guidance.service.setpoints import (
     integrate_altitude,
 )
 from swarm_guidance.service.telemetry import LocalFrame, PositionFix, VehicleTrack
+from swarm_guidance.simulate import Obstacles
 from swarm_guidance.state import SwarmState
 
 Array = NDArray[np.float64]
@@ -92,6 +93,9 @@ class ServiceConfig:
     airframe_limits: bool = False
     #: A follower with no neighbour for rejoin.after_s steers back towards the swarm.
     rejoin: RejoinConfig = field(default_factory=RejoinConfig)
+    #: Obstacles of the scenario (law.md §10.5: bodies, still or moving, repelling), in the
+    #: service's ENU frame at the service's start; None: only vehicles not flying the law.
+    obstacles: Obstacles | None = None
     #: Ablations (both True in flight): dead-reckon telemetry to the tick; fly the 3D law's
     #: pitch channel (False: q = 0, each aircraft holds its altitude target).
     dead_reckoning: bool = True
@@ -245,6 +249,8 @@ def guide(
     warm: graph.Lambda2Warm | None = None,
     lambda2: bool = True,
     obstacles_m: Array | None = None,
+    obstacle_radius_m: Array | None = None,
+    obstacle_gain: Array | None = None,
 ) -> Guidance:
     """The computation of one tick, without any MAVLink: the control law on the fresh
     vehicles' state, λ2 and V of their graph, and the setpoints within ``limits``; a planar
@@ -253,12 +259,17 @@ def guide(
     sub: state of the n fresh vehicles; target (3,) ENU, m; informed (n,); airspeed_mps (n,);
     fns: the numpy functions or their compiled equivalents; warm: the λ2 warm start carried
     from tick to tick; lambda2: False to skip λ2 (NaN); obstacles_m: (m, 3) ENU positions of
-    vehicles that do not fly the law (kept clear of by APF repulsion only), or None.
+    vehicles that do not fly the law (kept clear of by APF repulsion only), or None;
+    obstacle_radius_m, obstacle_gain: (m,) each, the bodies' radii and gains (law.md §10.5;
+    None: points of gain 1, as vehicles are).
     """
     if obstacles_m is None:
         c: Controls = fns.law(sub, target, informed, params)
-    else:
+    elif obstacle_radius_m is None and obstacle_gain is None:
         c = fns.law(sub, target, informed, params, obstacles_m=obstacles_m)
+    else:
+        c = fns.law(sub, target, informed, params, obstacles_m=obstacles_m,
+                    obstacle_radius_m=obstacle_radius_m, obstacle_gain=obstacle_gain)
     lam2 = fns.lambda2(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
     Vval = fns.energy(sub, target, informed, params, c.pairs).V
     sp = fns.setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
@@ -686,7 +697,7 @@ class GuidanceService:
             target = wps[self.waypoint].copy()
             if is2d:
                 target[2] = 0.0  # z plays no part in the planar law
-            obs = R[obstacle]
+            obs, obs_radius, obs_gain = self._obstacles(R[obstacle], now)
             air = np.array([tracks[k].airspeed_mps for k in act])  # type: ignore[union-attr]
             air = np.where(np.isfinite(air), air, u[act])
             period = self.config.lambda2_period_s
@@ -695,7 +706,8 @@ class GuidanceService:
             want = now - self._lambda2[1] >= period or act.size != self._lambda2[2]
             g = guide(sub, target, informed[act], air, self.params, self.config.limits,
                       fns=self._fns, warm=self._lambda2_warm, lambda2=want,
-                      obstacles_m=obs if obs.size else None)  # fmt: skip
+                      obstacles_m=obs if obs.size else None, obstacle_radius_m=obs_radius,
+                      obstacle_gain=obs_gain)  # fmt: skip
             if want:
                 self._lambda2 = (g.lambda2, now, act.size)
             c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
@@ -743,6 +755,20 @@ class GuidanceService:
         )  # fmt: skip
         self.last_record = rec
         return rec
+
+    def _obstacles(
+        self, vehicles: Array, now: float
+    ) -> tuple[Array, Array | None, Array | None]:
+        """What the members keep clear of: the vehicles not flying the law (points of gain 1)
+        and the scenario's obstacles where they are now (bodies of their radius and gain)."""
+        ob = self.config.obstacles
+        if ob is None or ob.count == 0:
+            return vehicles, None, None
+        m = vehicles.shape[0]
+        pos = np.vstack([vehicles, ob.at(now - self.started_s)])
+        radius = np.concatenate([np.zeros(m), ob.radius_m])
+        gain = np.concatenate([np.ones(m), ob.gain])
+        return pos, radius, gain
 
     def _no_pitch(self, sub: SwarmState, c: Controls, air: Array) -> tuple[Controls, Setpoints]:
         """The 3D law without its pitch channel (an ablation): q = 0, climb 0."""
