@@ -1,4 +1,4 @@
-"""The study of spec §10's remedies: every reference run with each remedy off and on.
+"""The study of law.md §10's remedies: every reference run with each remedy off and on.
 
 ``swarm-guidance study`` runs every scenario of ``scenarios/thesis/`` once as the thesis flies
 it and once with each remedy switched on (:data:`REMEDIES`, parameters derived from the run's
@@ -45,7 +45,7 @@ REMEDIES: dict[str, str] = {
     "altitude": "§10.4 altitude consensus in the pitch law, k_alt = kc3 / 100 (3D runs)",
 }
 
-#: The criteria (spec §6) by id, as the table heads them.
+#: The criteria (law.md §6) by id, as the table heads them.
 CRITERIA = {1: "coll", 2: "coh", 3: "speed", 4: "head", 5: "pitch", 6: "sep", 7: "umax",
             8: "amax", 9: "rmax", 10: "qmax"}  # fmt: skip
 
@@ -263,13 +263,13 @@ def study_report(
     """STUDY.md: the summary per remedy, then every run."""
     dur = meta.get("duration")
     lines = ["# Study: the thesis's future work, measured", "",
-             "Every reference run with each remedy of spec §10 off (`thesis`) and on, on the "
+             "Every reference run with each remedy of law.md §10 off (`thesis`) and on, on the "
              "reference simulator" + (f", {dur:g} s simulated each" if dur else
                                       ", each for its scenario's duration") + ". "
              "Jumps are the largest change of an agent's applied a (m/s²) or r (rad/s) from one "
              "step to the next at a step where its neighbour set changed; separation error is "
              "criterion 6, |min r_ij(end) - r_sep| (m); λ2 of the sensing graph (for kNN, of "
-             "its symmetrised graph) at the logged samples; criteria are spec §6's, passed of "
+             "its symmetrised graph) at the logged samples; criteria are law.md §6's, passed of "
              "those that apply.", "", "## Remedies", ""]  # fmt: skip
     lines += [f"- `{k}`: {v}" for k, v in REMEDIES.items()]
     lines += ["", "## Effect of each remedy against the thesis's law", ""]
@@ -365,7 +365,7 @@ def _main(args: argparse.Namespace) -> int:
 
 def register(subparsers: Any) -> argparse.ArgumentParser:
     s: argparse.ArgumentParser = subparsers.add_parser(
-        "study", help="every reference run with each spec §10 remedy off and on: STUDY.md"
+        "study", help="every reference run with each law.md §10 remedy off and on: STUDY.md"
     )
     s.add_argument("--out", required=True, help="output folder")
     s.add_argument("--scenarios", default=str(DEFAULT_SCENARIOS), help="folder of scenarios")

@@ -1,4 +1,4 @@
-"""The example scenarios of spec §10.5 (scenarios/future/) load and run."""
+"""The example scenarios of law.md §10.5 (scenarios/future/) load and run."""
 
 from pathlib import Path
 
