@@ -377,7 +377,6 @@ def run_point(spec: RunSpec, threads: int = 1) -> dict[str, Any]:
 
     row: dict[str, Any] = {"run_id": spec.run_id, "index": spec.index, "engine": spec.engine}
     row.update({f"param:{k}": _param_value(v) for k, v in spec.params.items()})
-    row["started_at"] = time.time()  # epoch s: when runs on one worker overlapped
     t0 = time.perf_counter()
     try:
         sc = perturbed(scenario_from_dict(copy.deepcopy(spec.scenario)), spec.perturb)
@@ -521,7 +520,6 @@ def run_sweep(
     client: Any = None,
     scheduler: str | None = None,
     workers: int | None = None,
-    runs_per_worker: int = 1,
     progress: bool = True,
     retry_failed: bool = False,
     figures: bool = True,
@@ -530,10 +528,7 @@ def run_sweep(
     """Run the sweep's unfinished runs on Dask and write rows, results.parquet and the report.
 
     client: an existing ``distributed.Client``; else ``scheduler`` (tcp://HOST:PORT) or a local
-    cluster on 127.0.0.1 with ``workers`` processes (default: one per core), each running
-    ``runs_per_worker`` runs at once in threads: a flown run waits on JSBSim and sockets, which
-    let go of the GIL, so two flown runs in one process take about 1.2 times one (2D run 1,
-    8 s flights); kinematic runs gain nothing from it.
+    cluster on 127.0.0.1 with ``workers`` single-threaded processes (default: one per core).
     on_row(row, client) is called after each row is recorded (for tests and monitoring).
     """
     from distributed import Client, LocalCluster, as_completed
@@ -553,10 +548,7 @@ def run_sweep(
             client = Client(scheduler)
         else:
             n = workers or os.cpu_count() or 1
-            if runs_per_worker < 1:
-                raise ValueError(f"runs_per_worker must be >= 1, got {runs_per_worker}")
-            cluster = LocalCluster(host="127.0.0.1", n_workers=n,
-                                   threads_per_worker=runs_per_worker,
+            cluster = LocalCluster(host="127.0.0.1", n_workers=n, threads_per_worker=1,
                                    processes=True, dashboard_address="127.0.0.1:0")  # fmt: skip
             client = Client(cluster)
     bar = None
@@ -810,7 +802,6 @@ def _main(args: argparse.Namespace) -> int:
         print(f"{len(sweep.runs)} runs")
         return 0
     res = run_sweep(sweep, args.out, scheduler=args.scheduler, workers=args.workers,
-                    runs_per_worker=args.runs_per_worker,
                     progress=not args.quiet, retry_failed=args.retry_failed,
                     figures=not args.no_figures)  # fmt: skip
     n_failed = sum(1 for r in res.rows if r.get("status") != "ok")
@@ -829,9 +820,6 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     s.add_argument("--out", required=True, help="output folder (resumed if it exists)")
     s.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT")
     s.add_argument("--workers", type=int, help="local cluster worker processes (default: cores)")
-    s.add_argument("--runs-per-worker", type=int, default=1, metavar="K",
-                   help="runs at once in each local worker (threads; worth it for flown runs, "
-                        "default 1)")
     s.add_argument("--engine", choices=ENGINES, help="override the sweep file's engine")
     s.add_argument("--retry-failed", action="store_true", help="re-run runs that failed")
     s.add_argument("--list", action="store_true", help="list the runs and exit")

@@ -26,7 +26,7 @@ from tests.integration.sweep.conftest import short_sweep
 
 pytestmark = pytest.mark.timeout(240)
 
-VOLATILE = {"started_at", "wall_s", "host"}
+VOLATILE = {"wall_s", "host"}
 
 
 def _stable(row: dict[str, Any]) -> dict[str, Any]:

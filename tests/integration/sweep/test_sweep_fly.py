@@ -28,23 +28,3 @@ def test_flown_points_on_two_workers_at_once(client, tmp_path):
     assert "## Best set" in report  # the gain search names its best set and margin
     assert "criteria passed" in report
     assert "margin" in report
-
-
-def test_two_flown_runs_at_once_in_one_worker_give_what_each_gives_alone(tmp_path):
-    # one worker process running two flights at once in threads, each on its own free ports
-    doc = short_sweep({"gains.kc2": [3.0, 6.0]}, engine="fly", duration=6.0)
-    sweep = sweep_from_dict(doc)
-    res = run_sweep(sweep, tmp_path / "out", workers=1, runs_per_worker=2, progress=False,
-                    figures=False)  # fmt: skip
-    rows = sorted(res.rows, key=lambda r: r["index"])
-    assert [r["status"] for r in rows] == ["ok", "ok"], [r.get("error") for r in rows]
-    a, b = rows
-    # they overlapped in time: the second started before the first had finished
-    assert max(a["started_at"], b["started_at"]) < min(a["started_at"] + a["wall_s"],
-                                                       b["started_at"] + b["wall_s"])
-    # and each flew as it does alone (the flown loop is lock-step: the same figures)
-    for r in rows:
-        alone = run_point(sweep.runs[r["index"]])
-        assert alone["status"] == "ok"
-        assert alone["min_distance"] == r["min_distance"]
-        assert alone["c3_speed_consensus_value"] == r["c3_speed_consensus_value"]
