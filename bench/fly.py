@@ -14,6 +14,7 @@ import contextlib
 import socket
 import time
 import timeit
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -21,7 +22,7 @@ import numpy as np
 from bench.cases import large_swarm, thesis_45
 from bench.suite import Result
 from mission.mavwire import DatagramDecoder, reset
-from swarm_guidance.scenario import Scenario
+from swarm_guidance.scenario import Scenario, load_scenario
 
 
 def _free_base(n: int, start: int = 21000) -> int:
@@ -150,4 +151,34 @@ def case_fly(n: int, seconds: float, warm_s: float = 3.0) -> Result:
         theirs, ours = decode_us()
         r.extra["decode_us_per_msg_pymavlink"] = round(theirs, 2)
         r.extra["decode_us_per_msg_one_pass"] = round(ours, 2)
+    return r
+
+
+def case_fly_pair(seconds: float) -> Result:
+    """Two flown runs (2D run 1, 6 X8s) in one process at once, in threads, against the same
+    two one after the other: why a flown sweep runs one flight per worker process (a
+    lock-step flight is CPU-bound under the GIL; measured 0.7x the throughput)."""
+    import threading
+    from dataclasses import replace
+
+    from swarm_guidance.sweep import fly_scenario
+
+    path = Path(__file__).resolve().parents[1] / "scenarios" / "thesis" / "2d-run1.toml"
+    sc = replace(load_scenario(path), duration=seconds)
+    fly_scenario(replace(sc, duration=1.0))  # the law compiled or loaded before timing
+    t0 = time.perf_counter()
+    for _ in range(2):
+        fly_scenario(sc)
+    one_by_one = time.perf_counter() - t0
+    threads = [threading.Thread(target=fly_scenario, args=(sc,)) for _ in range(2)]
+    t0 = time.perf_counter()
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    together = time.perf_counter() - t0
+    r = Result("two flown runs at once in one process", 6, 2 * seconds, together, one_by_one,
+               "the same two flights one after the other",
+               "none: one flight per worker process unless faster")  # fmt: skip
+    r.extra["throughput_vs_one_after_the_other"] = round(one_by_one / together, 2)
     return r
