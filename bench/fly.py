@@ -11,7 +11,6 @@ at all, the floor of any flown run).
 from __future__ import annotations
 
 import contextlib
-import socket
 import time
 import timeit
 from pathlib import Path
@@ -23,24 +22,7 @@ from bench.cases import large_swarm, thesis_45
 from bench.suite import Result
 from mission.mavwire import DatagramDecoder, reset
 from swarm_guidance.scenario import Scenario, load_scenario
-
-
-def _free_base(n: int, start: int = 21000) -> int:
-    """A base port whose n ports 10 apart are all free on loopback (others may be flying)."""
-    for base in range(start, 60000 - 10 * n, 10 * n + 10):
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + 10 * i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError(f"no free block of {n} UDP ports on loopback")
+from swarm_guidance.sweep import free_base_port
 
 
 def _scenario(n: int) -> tuple[Scenario, float]:
@@ -56,7 +38,7 @@ def _flight(n: int, warm_s: float, seconds: float, one_pass: bool) -> dict[str, 
     sc, offset = _scenario(n)
     # above 45 vehicles λ2 once a second: recomputed every tick it is most of a 250-vehicle
     # tick, and it is only recorded (docs/speed.md)
-    opts = FlyOptions(base_port=_free_base(n), altitude_offset_m=offset, tlog=False,
+    opts = FlyOptions(base_port=free_base_port(n), altitude_offset_m=offset, tlog=False,
                       lambda2_period_s=None if n <= 45 else 1.0)
     before = DatagramDecoder.one_pass_default
     DatagramDecoder.one_pass_default = one_pass

@@ -217,13 +217,11 @@ def _guide_ticks(sc: Scenario, states: list[SwarmState], law: Callable[..., Any]
     return np.array(out)
 
 
-def _service_ticks(
-    sc: Scenario, states: list[SwarmState], law: Callable[..., Any] | None = None
-) -> np.ndarray:
-    """TickRecord.compute_s of a GuidanceService fed the states as MAVLink telemetry (system
-    ids 1..n, decoded by pymavlink), one tick per state on a simulated clock: the whole
-    per-tick computation of the service, state estimate to setpoints, without the decode and
-    the send. Its link listens on loopback and has no peer, so nothing is sent anywhere."""
+def _bench_service(
+    sc: Scenario, law: Callable[..., Any] | None = None
+) -> tuple[Any, MavLinks, list[float], GuidanceService]:
+    """A GuidanceService for the scenario's swarm (system ids 1..n) on a simulated clock, its
+    telemetry replay and its link, listening on loopback with no peer."""
     ids = list(range(1, sc.n_agents + 1))
     replay = TelemetryReplay(ids, ORIGIN)
     config = ServiceConfig(
@@ -235,6 +233,17 @@ def _service_ticks(
     clock = [0.0]
     service = GuidanceService(config, links, make_adapter("ardupilot", "tecs"), lambda: clock[0],
                               law=law)  # fmt: skip
+    return replay, links, clock, service
+
+
+def _service_ticks(
+    sc: Scenario, states: list[SwarmState], law: Callable[..., Any] | None = None
+) -> np.ndarray:
+    """TickRecord.compute_s of a GuidanceService fed the states as MAVLink telemetry (system
+    ids 1..n, decoded by pymavlink), one tick per state on a simulated clock: the whole
+    per-tick computation of the service, state estimate to setpoints, without the decode and
+    the send. Its link listens on loopback and has no peer, so nothing is sent anywhere."""
+    replay, links, clock, service = _bench_service(sc, law)
     out = []
     try:
         for k, st in enumerate(states):
@@ -351,16 +360,8 @@ def case_view(n_agents: int = 45, segment_s: float = 2.0, segments: int = 4) -> 
 
     seconds = segment_s * segments
     sc, states = _service_run(n_agents, seconds)
-    ids = list(range(1, sc.n_agents + 1))
-    replay = TelemetryReplay(ids, ORIGIN)
-    config = ServiceConfig(
-        params=sc.params, waypoints_m=sc.waypoints_m, origin=ORIGIN, vehicles=tuple(ids),
-        informed=frozenset(int(k) + 1 for k in np.flatnonzero(sc.informed)),
-        rate_hz=SERVICE_RATE_HZ,
-    )  # fmt: skip
-    links = MavLinks(["udpin:127.0.0.1:0"])
-    clock = [0.0]
-    service = GuidanceService(config, links, make_adapter("ardupilot", "tecs"), lambda: clock[0])
+    replay, links, clock, service = _bench_service(sc)
+    config = service.config
     feed = LiveFeed(live_meta(config, "bench"), config.informed, sc.params.agent.sensing_range)
     view = ViewServer(feed=feed)
     stop = threading.Event()

@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import time
 from dataclasses import asdict, replace
 from pathlib import Path
@@ -28,6 +27,7 @@ from swarm_guidance.evaluation import evaluate, summary
 from swarm_guidance.params import Extensions
 from swarm_guidance.scenario import Scenario, load_scenario
 from swarm_guidance.simulate import simulate
+from swarm_guidance.sweep import connect
 
 DEFAULT_SCENARIOS = Path(__file__).resolve().parent.parent / "scenarios" / "thesis"
 #: Simulated seconds per run in ``--quick`` mode.
@@ -140,20 +140,14 @@ def run_study(
     """Run the study on Dask (a local cluster of ``workers`` single-threaded processes on
     127.0.0.1 unless ``scheduler`` or ``client`` is given, as :func:`sweep.run_sweep`) and
     write study.json, STUDY.md and figures/ into ``out``. Returns STUDY.md's path."""
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
     plan = study_plan(scenarios, only)
     out.mkdir(parents=True, exist_ok=True)
     cluster = None
     own = client is None
     if client is None:
-        if scheduler:
-            client = Client(scheduler)
-        else:
-            n = workers or os.cpu_count() or 1
-            cluster = LocalCluster(host="127.0.0.1", n_workers=n, threads_per_worker=1,
-                                   processes=True, dashboard_address="127.0.0.1:0")  # fmt: skip
-            client = Client(cluster)
+        client, cluster = connect(scheduler, workers)
     rows: list[dict[str, Any]] = []
     bar = None
     t0 = time.perf_counter()

@@ -513,6 +513,20 @@ class SweepResult:
     report: Path | None
 
 
+def connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
+    """(client, cluster): a client of the scheduler at ``scheduler`` (cluster None), or of a
+    new local cluster on 127.0.0.1 with ``workers`` single-threaded processes (default: one
+    per core), which the caller closes after the client."""
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        return Client(scheduler), None
+    n = workers or os.cpu_count() or 1
+    cluster = LocalCluster(host="127.0.0.1", n_workers=n, threads_per_worker=1,
+                           processes=True, dashboard_address="127.0.0.1:0")  # fmt: skip
+    return Client(cluster), cluster
+
+
 def run_sweep(
     sweep: Sweep,
     out: str | Path,
@@ -531,7 +545,7 @@ def run_sweep(
     cluster on 127.0.0.1 with ``workers`` single-threaded processes (default: one per core).
     on_row(row, client) is called after each row is recorded (for tests and monitoring).
     """
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
     outdir = Path(out)
     outdir.mkdir(parents=True, exist_ok=True)
@@ -544,13 +558,7 @@ def run_sweep(
     cluster = None
     own_client = client is None
     if todo and client is None:
-        if scheduler:
-            client = Client(scheduler)
-        else:
-            n = workers or os.cpu_count() or 1
-            cluster = LocalCluster(host="127.0.0.1", n_workers=n, threads_per_worker=1,
-                                   processes=True, dashboard_address="127.0.0.1:0")  # fmt: skip
-            client = Client(cluster)
+        client, cluster = connect(scheduler, workers)
     bar = None
     try:
         if todo:

@@ -27,3 +27,12 @@ def only(**gains: float) -> dict[str, float]:
     zero = {k: 0.0 for k in ("kc1", "kp1", "ko1", "kd", "kc2", "kp2", "ko2", "kc3", "kp3", "ko3")}
     zero.update(gains)
     return zero
+
+
+def six_agent_toml(name: str, duration: float, waypoint: str, log_every: bool = True) -> str:
+    """A scenario file's text: 2D run 1's six agents on two rings, one waypoint, dt 0.01 s;
+    tests append the tables they are about."""
+    log = "log_every = 1\n" if log_every else ""
+    return (f'\nname = "{name}"\nmodel = "2d"\ndt = 0.01\nduration = {duration}\n{log}'
+            f"[mission]\nwaypoints = [{waypoint}]\n[initial]\ncounts = [3, 3]\n"
+            "radii = [40.0, 80.0]\nphases_deg = [0.0, 60.0]\ninformed = [1, 5]\n")

@@ -13,21 +13,9 @@ from swarm_guidance.kernel import simulate_fast
 from swarm_guidance.runner import choose_engine, run, write
 from swarm_guidance.scenario import load_scenario, scenario_from_dict
 from swarm_guidance.simulate import Trajectory, simulate
+from tests.unit.swarm_guidance.helpers import six_agent_toml
 
-BASE = """
-name = "events"
-model = "2d"
-dt = 0.01
-duration = 2.0
-log_every = 1
-[mission]
-waypoints = [[400.0, 400.0]]
-[initial]
-counts = [3, 3]
-radii = [40.0, 80.0]
-phases_deg = [0.0, 60.0]
-informed = [1, 5]
-"""
+BASE = six_agent_toml("events", 2.0, "[400.0, 400.0]")
 
 EVENTS = """
 [[events]]

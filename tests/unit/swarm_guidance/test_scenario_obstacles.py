@@ -16,6 +16,7 @@ from swarm_guidance.kernel import kernel_controls, simulate_fast
 from swarm_guidance.params import APF
 from swarm_guidance.scenario import scenario_from_dict
 from swarm_guidance.simulate import Obstacles, Problem, simulate
+from tests.unit.swarm_guidance.helpers import six_agent_toml
 
 from ..kernel.test_kernel import controller_cases
 from .helpers import agents, only, params
@@ -23,19 +24,7 @@ from .test_control import FAR, g_hand
 
 NONE = np.zeros(1, dtype=bool)
 
-BASE = """
-name = "obstacles"
-model = "2d"
-dt = 0.01
-duration = 3.0
-[mission]
-waypoints = [[400.0, 0.0]]
-[initial]
-counts = [3, 3]
-radii = [40.0, 80.0]
-phases_deg = [0.0, 60.0]
-informed = [1, 5]
-"""
+BASE = six_agent_toml("obstacles", 3.0, "[400.0, 0.0]", log_every=False)
 
 
 def _doc(extra: str) -> dict:

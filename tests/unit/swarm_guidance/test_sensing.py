@@ -12,24 +12,12 @@ from swarm_guidance.kernel import simulate_fast
 from swarm_guidance.runner import choose_engine
 from swarm_guidance.scenario import load_scenario, scenario_from_dict
 from swarm_guidance.simulate import Problem, Sensing, sensed_state, simulate
+from tests.unit.swarm_guidance.helpers import six_agent_toml
 
 from .helpers import agents, params
 from .test_control import FAR
 
-BASE = """
-name = "sensing"
-model = "2d"
-dt = 0.01
-duration = 1.0
-log_every = 1
-[mission]
-waypoints = [[400.0, 400.0]]
-[initial]
-counts = [3, 3]
-radii = [40.0, 80.0]
-phases_deg = [0.0, 60.0]
-informed = [1, 5]
-"""
+BASE = six_agent_toml("sensing", 1.0, "[400.0, 400.0]")
 
 
 def _sc(extra: str):
