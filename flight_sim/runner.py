@@ -58,12 +58,16 @@ class RunnerConfig:
     #: The autopilot imitated: "ardupilot" (ArduPlane, the default) or "px4" (PX4's modes,
     #: OFFBOARD and its failsafes: :class:`~flight_sim.autopilot.PX4Autopilot`).
     autopilot: str = "ardupilot"
+    #: Aircraft i's system id is first_system_id + i: a process serving aircraft k.. of a
+    #: larger swarm (``swarm-guidance fly --aircraft-processes``) gives them their ids in it.
+    first_system_id: int = 1
 
 
 class SwarmRunner:
     """``sim``'s aircraft, each behind its own MAVLink endpoint.
 
-    Aircraft ``i`` has system id ``i + 1`` and listens on ``host:(base_port + port_step i)``
+    Aircraft ``i`` has system id ``config.first_system_id + i`` (``i + 1`` by default) and
+    listens on ``host:(base_port + port_step i)``
     (``endpoints[i]``) and, with ``config.gcs_base_port``, on ``host:(gcs_base_port +
     port_step i)`` too (``gcs_endpoints[i]``, its ground-station link).
 
@@ -80,7 +84,9 @@ class SwarmRunner:
         if config.autopilot not in kinds:
             raise ConfigError(f"unknown autopilot {config.autopilot!r}; expected {sorted(kinds)}")
         self.autopilots = [
-            kinds[config.autopilot](sim, i, system_id=i + 1, armed=config.armed, mode=LOITER)
+            kinds[config.autopilot](
+                sim, i, system_id=config.first_system_id + i, armed=config.armed, mode=LOITER
+            )
             for i in range(sim.n_aircraft)
         ]
         self.endpoints: list[MavlinkEndpoint] = []

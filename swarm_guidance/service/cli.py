@@ -107,7 +107,7 @@ def _fly(args: argparse.Namespace) -> int:
         rate_hz=args.rate, base_port=args.base_port, duration_s=args.duration, limits=limits,
         signing_key=read_signing_key(args.signing_key) if args.signing_key else None,
         rejoin=_rejoin(args), command_lead_s=args.command_lead,
-        airframe_limits=args.airframe_limits,
+        airframe_limits=args.airframe_limits, aircraft_processes=args.aircraft_processes,
     )  # fmt: skip
     out = Path(args.out)
     flown_dir = out / "flown" if args.compare else out
@@ -126,8 +126,8 @@ def _fly(args: argparse.Namespace) -> int:
             view[0].publish(rec)
         if args.real_time:
             if not pace:
-                pace.extend((time.monotonic(), loop.sim.time_s))
-            ahead = (loop.sim.time_s - pace[1]) - (time.monotonic() - pace[0])
+                pace.extend((time.monotonic(), loop.time_s))
+            ahead = (loop.time_s - pace[1]) - (time.monotonic() - pace[0])
             if ahead > 0:
                 time.sleep(ahead)
         if rec is not None and not args.quiet and time.monotonic() - last[0] >= 1.0:
@@ -608,6 +608,9 @@ def register(sub: Any) -> None:
     f.add_argument("--strategy", choices=("attitude", "tecs"), default="tecs")
     f.add_argument("--rate", type=float, default=20.0, help="control rate, Hz")
     f.add_argument("--base-port", type=int, default=15760, help="UDP port of aircraft 1")
+    f.add_argument("--aircraft-processes", type=int, default=0, metavar="N",
+                   help="fly the aircraft in N worker processes, in parallel (default 0: in "
+                        "this process); the same ports and records")  # fmt: skip
     f.add_argument("--duration", type=float, help="override the scenario's duration, s")
     f.add_argument("--signing-key", help="sign the links with this key or passphrase file")
     f.add_argument("--compare", action="store_true",

@@ -9,9 +9,7 @@ and sends setpoints. Faster than real time, and deterministic up to socket timin
 
 from __future__ import annotations
 
-import contextlib
 import math
-import select
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -37,6 +35,13 @@ from swarm_guidance.simulate import Obstacles, Trajectory
 if TYPE_CHECKING:
     from flight_sim.control import Gains
     from flight_sim.rings import RingStart
+    from flight_sim.runner import RunnerConfig, SwarmRunner
+    from flight_sim.sim import AircraftState, FlightSim
+    from swarm_guidance.service.fly_workers import (
+        AircraftGroup,
+        AircraftProcessError,
+        AircraftWorkers,
+    )
 
 #: ArduPilot's SITL home (CMAC, Canberra): lat, lon, alt AMSL.
 DEFAULT_HOME = (-35.363261, 149.165230, 584.0)
@@ -132,10 +137,17 @@ class FlyOptions:
     #: How often λ2 of the swarm's graph is recomputed (ServiceConfig.lambda2_period_s; None:
     #: the service's default, every tick up to 400 vehicles). It is only recorded, never flown.
     lambda2_period_s: float | None = None
+    #: The aircraft in this many child processes, in contiguous groups, stepped in parallel
+    #: (0: in this process). The same ports, messages and records, bit for bit
+    #: (:mod:`swarm_guidance.service.fly_workers`); ``ClosedLoop.sim`` and ``.runner`` are then
+    #: not in this process.
+    aircraft_processes: int = 0
 
     def __post_init__(self) -> None:
         if self.start not in START_KINDS:
             raise ValueError(f"start must be one of {START_KINDS}, got {self.start!r}")
+        if self.aircraft_processes < 0:
+            raise ValueError(f"aircraft_processes must be >= 0, got {self.aircraft_processes}")
 
 
 @dataclass
@@ -173,24 +185,57 @@ class ClosedLoop:
     """The aircraft, their endpoints and the service, stepped together.
 
     ``on_tick(loop, record)`` is called after every control tick (fault injection, status).
+
+    With ``opts.aircraft_processes`` the aircraft fly in child processes
+    (:class:`~swarm_guidance.service.fly_workers.AircraftWorkers`): :attr:`time_s`,
+    :meth:`aircraft_state`, :attr:`cut` and :meth:`close` work as in-process; :attr:`sim` and
+    :attr:`runner` raise :class:`~swarm_guidance.service.fly_workers.AircraftProcessError`.
     """
 
     def __init__(self, sc: Scenario, opts: FlyOptions, out: Path | None = None):
+        from flight_sim.control import gains_for
         from flight_sim.runner import RunnerConfig, SwarmRunner
         from flight_sim.sim import FlightSim
+        from swarm_guidance.service.fly_workers import AircraftGroup
 
         n = sc.n_agents
-        self.sim = FlightSim(n, home=opts.home, aircraft=opts.aircraft, gains=opts.sim_gains)
-        sc = flyable(sc, opts.limits, self.sim.gains.cruise_mps)
+        self._sim: FlightSim | None = None
+        self._runner: SwarmRunner | None = None
+        self._group: AircraftGroup | None = None
+        self._workers: AircraftWorkers | None = None
+        self._steps = 0  # FDM steps flown, with the aircraft in child processes
+        if opts.aircraft_processes == 0:
+            self._sim = FlightSim(n, home=opts.home, aircraft=opts.aircraft, gains=opts.sim_gains)
+            gains = self._sim.gains
+        else:
+            gains = opts.sim_gains or gains_for(opts.aircraft)  # what FlightSim takes
+        sc = flyable(sc, opts.limits, gains.cruise_mps)
         self.sc, self.opts = sc, opts
         # telemetry at flight-sim's default rate; the service asks for position faster
         rc = RunnerConfig(base_port=opts.base_port, key=opts.signing_key, speedup=math.inf,
                           gcs_base_port=opts.gcs_base_port)
         if opts.sim_stream_rate_hz is not None:
             rc = replace(rc, stream_rate_hz=opts.sim_stream_rate_hz)
-        self.runner = SwarmRunner(self.sim, rc)
         pos = sc.initial.R + np.array([0.0, 0.0, opts.altitude_offset_m])
-        self.runner.start_on_rings(aircraft_start(opts.start, pos, sc.initial.T, sc.initial.u))
+        start = aircraft_start(opts.start, pos, sc.initial.T, sc.initial.u)
+        if self._sim is not None:
+            self._runner = SwarmRunner(self._sim, rc)
+            self._group = AircraftGroup(self._sim, self._runner)
+            self.dt_s = self._sim.dt_s
+        else:
+            self._workers = _start_workers(opts, n, rc, start)
+            self.dt_s = self._workers.dt_s
+        try:
+            if self._runner is not None:
+                self._runner.start_on_rings(start)
+            self._setup(sc, opts, out, pos, gains)
+        except BaseException:
+            self._close_aircraft()
+            raise
+
+    def _setup(self, sc: Scenario, opts: FlyOptions, out: Path | None, pos: np.ndarray,
+               g: Gains) -> None:  # fmt: skip
+        n = sc.n_agents
         lift = np.array([0.0, 0.0, opts.altitude_offset_m])
         waypoints = sc.waypoints_m + lift
         if sc.model == "2d":
@@ -213,19 +258,18 @@ class ClosedLoop:
         if out is not None and opts.tlog:
             out.mkdir(parents=True, exist_ok=True)
             epoch = time.time()
-            self.tlog = TlogWriter(out / "flight.tlog", lambda: epoch + self.sim.time_s)
+            self.tlog = TlogWriter(out / "flight.tlog", lambda: epoch + self.time_s)
         conns = [f"udpout:127.0.0.1:{opts.base_port + 10 * i}" for i in range(n)]
         # a ground service is system 255; a companion shares its vehicle's id (component 191)
         source = 255 if opts.vehicle is None else opts.vehicle
         self.links = MavLinks(conns, source_system=source, source_component=191,
                               signing_key=opts.signing_key, tlog=self.tlog)  # fmt: skip
         # the attitude strategy trims for this airframe, as one would set it up for a real one
-        g = self.sim.gains
         self.adapter = make_adapter(opts.autopilot, opts.strategy, limits=opts.limits,
                                     trim_pitch_deg=math.degrees(g.pitch_trim_rad),
                                     trim_throttle=g.throttle_trim)  # fmt: skip
         self.service = GuidanceService(self.config, self.links, self.adapter,
-                                       clock=lambda: self.sim.time_s)  # fmt: skip
+                                       clock=lambda: self.time_s)  # fmt: skip
         self.recorder = FlightRecorder(self.config.informed, waypoints, opts.record_every)
         self.tick_compute_s: list[float] = []  # state estimate, law and setpoints
         self.tick_total_s: list[float] = []  # also reading and decoding all telemetry, sending
@@ -233,57 +277,54 @@ class ClosedLoop:
         #: Aircraft indices whose link is cut: their datagrams are lost both ways.
         self.cut: set[int] = set()
         self.release: ReleaseReport | None = None  # what close() released
-        self._poller: tuple[tuple[int, ...], select.poll] | None = None
+
+    @property
+    def sim(self) -> FlightSim:
+        """The aircraft's FlightSim (in-process only)."""
+        if self._sim is None:
+            raise _not_here("sim")
+        return self._sim
+
+    @property
+    def runner(self) -> SwarmRunner:
+        """The aircraft's SwarmRunner: autopilots, endpoints, GCS links (in-process only)."""
+        if self._runner is None:
+            raise _not_here("runner")
+        return self._runner
+
+    @property
+    def time_s(self) -> float:
+        """Simulated time, s (the aircraft's clock, which the service runs on)."""
+        if self._sim is not None:
+            return self._sim.time_s
+        return self._steps * self.dt_s  # FlightSim.time_s, step for step
+
+    def aircraft_state(self) -> AircraftState:
+        """Every aircraft's own state (``FlightSim.state()``), in-process or from the workers."""
+        if self._workers is not None:
+            return self._workers.state()
+        return self.sim.state()
+
+    @property
+    def aircraft_pids(self) -> list[int]:
+        """Process ids of the aircraft's worker processes (none in-process)."""
+        return [] if self._workers is None else self._workers.pids
 
     def _io(self) -> None:
-        """flight-sim's socket service (read, autopilot logic, telemetry), but datagrams to and
-        from an aircraft whose link is cut are read and thrown away. A cut is the service's
-        link only: an aircraft's ground-station link (``runner.gcs_endpoints``) stays up."""
-        now = self.sim.time_s
-        r = self.runner
-        ready = self._ready()
-        for i, ep in enumerate(r.endpoints):
-            if ep.fileno() not in ready:
-                continue
-            if i in self.cut:
-                with contextlib.suppress(OSError):
-                    while ep.sock.recvfrom(65535):
-                        pass
-            else:
-                ep.poll(now)
-        for ep in r.gcs_endpoints:
-            if ep.fileno() in ready:
-                ep.poll(now)
-        for ap in r.autopilots:
-            ap.tick(now)
-        live = [ep for i, ep in enumerate(r.endpoints) if i not in self.cut]
-        for ep in live + r.gcs_endpoints:
-            ep.tick(now)
-            ep.send_due(now)
-
-    def _ready(self) -> set[int]:
-        """File descriptors of the aircraft's sockets with datagrams waiting (loopback
-        delivers a datagram as it is sent): only those are read."""
-        eps = self.runner.endpoints + self.runner.gcs_endpoints
-        fds = tuple(ep.fileno() for ep in eps)
-        if self._poller is None or self._poller[0] != fds:
-            p = select.poll()
-            for fd in fds:
-                p.register(fd, select.POLLIN)
-            self._poller = (fds, p)
-        return {fd for fd, _ in self._poller[1].poll(0)}
+        """flight-sim's socket service of every aircraft (``AircraftGroup.io``), the aircraft
+        in :attr:`cut` cut off from the service."""
+        assert self._group is not None
+        self._group.io(self.cut)
 
     def advance(self, seconds: float) -> None:
         """Fly the aircraft for ``seconds`` with their endpoints serviced as in flight-sim."""
-        steps = max(1, round(seconds / self.sim.dt_s))
-        div = self.runner.config.io_divider
-        done = 0
-        while done < steps:
-            self._io()
-            k = min(div, steps - done)
-            self.sim.step(k)
-            done += k
-        self._io()
+        steps = max(1, round(seconds / self.dt_s))
+        if self._workers is not None:
+            self._workers.advance(steps, self.cut)
+            self._steps += steps
+            return
+        assert self._group is not None
+        self._group.advance(steps, self.cut)
 
     def tick(self) -> TickRecord | None:
         t0 = time.perf_counter()
@@ -301,8 +342,8 @@ class ClosedLoop:
         on_tick: Callable[[ClosedLoop, TickRecord | None], None] | None = None,
     ) -> None:
         period = 1.0 / self.opts.rate_hz
-        t_end = self.sim.time_s + duration_s
-        while self.sim.time_s < t_end - 1e-9:
+        t_end = self.time_s + duration_s
+        while self.time_s < t_end - 1e-9:
             self.advance(period)
             rec = self.tick()
             if on_tick is not None:
@@ -313,7 +354,39 @@ class ClosedLoop:
             self.release = self.service.release(wait=self.advance)
         finally:
             self.links.close()
-            self.runner.close()
+            self._close_aircraft()
+
+    def _close_aircraft(self) -> None:
+        if self._runner is not None:
+            self._runner.close()
+        if self._workers is not None:
+            self._workers.close()
+
+
+def _not_here(name: str) -> AircraftProcessError:
+    from swarm_guidance.service.fly_workers import AircraftProcessError
+
+    return AircraftProcessError(
+        f"ClosedLoop.{name} is not in this process with FlyOptions.aircraft_processes > 0 "
+        "(--aircraft-processes): the aircraft fly in worker processes; use aircraft_processes=0"
+    )
+
+
+def _start_workers(opts: FlyOptions, n: int, rc: RunnerConfig,
+                   start: RingStart) -> AircraftWorkers:  # fmt: skip
+    """The aircraft in ``opts.aircraft_processes`` children, each a contiguous group built as
+    ClosedLoop builds the whole swarm."""
+    from swarm_guidance.service.fly_workers import (
+        AircraftWorkers,
+        GroupSpec,
+        group_slices,
+        start_rows,
+    )
+
+    specs = [GroupSpec(first=first, n_aircraft=k, home=opts.home, aircraft=opts.aircraft,
+                       gains=opts.sim_gains, runner=rc, start=start_rows(start, first, k))
+             for first, k in group_slices(n, opts.aircraft_processes)]  # fmt: skip
+    return AircraftWorkers(specs)
 
 
 def fly(
@@ -324,12 +397,12 @@ def fly(
     loop = ClosedLoop(sc, opts, out)
     duration = opts.duration_s or sc.duration
     wall0 = time.perf_counter()
-    sim0 = loop.sim.time_s
+    sim0 = loop.time_s
     try:
         loop.run(duration, on_tick)
     finally:
         wall = time.perf_counter() - wall0
-        sim_s = loop.sim.time_s - sim0
+        sim_s = loop.time_s - sim0
         loop.close()
     traj = loop.recorder.trajectory(loop.service.waypoint_times)
     return FlownRun(

@@ -1,0 +1,187 @@
+"""The aircraft of a flown run in worker processes (FlyOptions.aircraft_processes).
+
+The same flight with the aircraft in this process and in child processes must give the same
+records bit for bit: the service reads its sockets only at its tick and the aircraft read
+theirs only between steps, so every socket sees the same datagrams in the same order.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from swarm_guidance.scenario import load_scenario
+from swarm_guidance.service.fly import ClosedLoop, FlyOptions, fly
+from swarm_guidance.service.fly_workers import (
+    AircraftProcessError,
+    differences,
+    group_slices,
+)
+
+THESIS = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
+
+
+def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
+            gcs_port: int | None = None):  # fmt: skip
+    """A short flight; aircraft 2's link is cut from 2 to 3 s. Returns the run and every
+    aircraft's own state after every tick."""
+    sc = load_scenario(THESIS / name)
+    states = []
+
+    def on_tick(loop, rec):
+        t = loop.time_s
+        if 2.0 <= t < 3.0:
+            loop.cut.add(2)
+        else:
+            loop.cut.discard(2)
+        states.append(loop.aircraft_state())
+
+    opts = FlyOptions(duration_s=seconds, base_port=port, tlog=False, gcs_base_port=gcs_port,
+                      aircraft_processes=processes)  # fmt: skip
+    return fly(sc, opts, on_tick=on_tick), states
+
+
+def _same(a, b, what):
+    a, b = np.asarray(a), np.asarray(b)
+    assert a.shape == b.shape, what
+    assert np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"), what
+
+
+@pytest.mark.parametrize(("name", "processes", "gcs"),
+                         [("2d-run1.toml", 2, None), ("3d-run1.toml", 3, 23765)])  # fmt: skip
+def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs):
+    t0 = time.monotonic()
+    here, here_states = _flight(name, 0, 23760, gcs_port=gcs)
+    there, there_states = _flight(name, processes, 23760, gcs_port=gcs)
+    assert time.monotonic() - t0 < 120.0
+    assert here.ticks == there.ticks == 100
+    assert len(here.trajectory.t) > 50
+    assert here.active.any()  # the service took the aircraft
+    for f in fields(here.trajectory):
+        _same(getattr(here.trajectory, f.name), getattr(there.trajectory, f.name), f.name)
+    _same(here.active, there.active, "active")
+    assert here.bad_messages == there.bad_messages
+    # the aircraft's own states (from the FDMs), after every tick
+    assert len(here_states) == len(there_states)
+    for s0, s1 in zip(here_states, there_states, strict=True):
+        for f in fields(s0):
+            _same(getattr(s0, f.name), getattr(s1, f.name), f.name)
+    # the service's own records, tick by tick, every field but its wall times
+    assert differences(here.recorder.rows, there.recorder.rows) == []
+    assert differences(here.recorder.rows[:3], there.recorder.rows[1:4]) != []  # it can see
+
+
+def test_group_slices_cover_the_swarm_in_order():
+    assert group_slices(6, 2) == [(0, 3), (3, 3)]
+    assert group_slices(5, 3) == [(0, 2), (2, 2), (4, 1)]
+    assert group_slices(2, 4) == [(0, 1), (1, 1)]
+
+
+def _gone(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().split(") ")[1].startswith("Z")  # a zombie has exited
+    except FileNotFoundError:
+        return True
+
+
+def _wait_gone(pids, timeout_s=15.0):
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline and not all(_gone(p) for p in pids):
+        time.sleep(0.05)
+    return [p for p in pids if not _gone(p)]
+
+
+def test_in_process_parts_name_the_option_and_children_end_with_the_loop():
+    sc = load_scenario(THESIS / "2d-run1.toml")
+    loop = ClosedLoop(sc, FlyOptions(base_port=24760, tlog=False, aircraft_processes=2))
+    pids = loop.aircraft_pids
+    try:
+        assert len(pids) == 2
+        for name in ("sim", "runner"):
+            with pytest.raises(AircraftProcessError, match="aircraft_processes"):
+                getattr(loop, name)
+        loop.run(0.5)
+        assert loop.time_s == pytest.approx(0.5)
+        assert loop.aircraft_state().pos_enu_m.shape == (6, 3)
+    finally:
+        loop.close()
+    assert _wait_gone(pids) == []
+
+
+@pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
+def test_children_end_when_the_flight_raises(error):
+    sc = load_scenario(THESIS / "2d-run1.toml")
+    pids = []
+
+    def on_tick(loop, rec):
+        pids.extend(loop.aircraft_pids)
+        raise error("stop")
+
+    with pytest.raises(error):
+        fly(sc, FlyOptions(base_port=25760, tlog=False, aircraft_processes=2), on_tick=on_tick)
+    assert len(pids) == 2
+    assert _wait_gone(pids) == []
+
+
+def test_children_die_with_a_killed_parent(tmp_path):
+    script = (
+        "import os, sys, time\n"
+        "from swarm_guidance.scenario import load_scenario\n"
+        "from swarm_guidance.service.fly import ClosedLoop, FlyOptions\n"
+        f"sc = load_scenario({str(THESIS / '2d-run1.toml')!r})\n"
+        "loop = ClosedLoop(sc, FlyOptions(base_port=26760, tlog=False, aircraft_processes=2))\n"
+        "loop.run(0.2)\n"
+        "print(*loop.aircraft_pids, flush=True)\n"
+        "time.sleep(60)\n"
+    )
+    parent = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert parent.stdout is not None
+        pids = [int(p) for p in parent.stdout.readline().split()]
+        assert len(pids) == 2
+        assert not any(_gone(p) for p in pids)
+        parent.kill()  # no clean-up at all in the parent
+        parent.wait(10)
+        assert _wait_gone(pids) == []
+    finally:
+        if parent.poll() is None:
+            parent.kill()
+            parent.wait()
+
+
+def _our_workers():
+    """Live processes of ours running the worker module."""
+    out = []
+    for d in os.listdir("/proc"):
+        if not d.isdigit() or _gone(int(d)):
+            continue
+        try:
+            stat = Path(f"/proc/{d}/stat").read_text()
+            cmd = Path(f"/proc/{d}/cmdline").read_bytes()
+        except OSError:
+            continue
+        if int(stat.split(") ")[1].split()[1]) == os.getpid() and b"fly_workers" in cmd:
+            out.append(int(d))
+    return out
+
+
+def test_a_child_that_cannot_bind_its_port_is_reported_and_none_is_left():
+    import socket
+
+    sc = load_scenario(THESIS / "2d-run1.toml")
+    taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    taken.bind(("127.0.0.1", 27760 + 10 * 4))  # aircraft 4, in the second group
+    try:
+        with pytest.raises(AircraftProcessError, match=r"aircraft 3\.\.5"):
+            ClosedLoop(sc, FlyOptions(base_port=27760, tlog=False, aircraft_processes=2))
+    finally:
+        taken.close()
+    assert _our_workers() == []
