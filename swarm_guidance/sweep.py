@@ -371,8 +371,16 @@ def _param_value(v: Any) -> Any:
     return json.dumps(v)
 
 
-def run_point(spec: RunSpec, threads: int = 1) -> dict[str, Any]:
-    """Run one sweep point and return its row; any error is caught and recorded in the row."""
+def run_point(
+    spec: RunSpec, threads: int = 1, own_process: bool = True, fly_timeout_s: float | None = None
+) -> dict[str, Any]:
+    """Run one sweep point and return its row; any error is caught and recorded in the row.
+
+    threads: the kernel's threads (kinematic runs). A flown run is flown in a process of its
+    own (:func:`fly_in_own_process`, its time limit ``fly_timeout_s``, default
+    :func:`fly_time_limit`) unless ``own_process`` is False (then in this process, as
+    :func:`fly_scenario`); the row is the same either way.
+    """
     from swarm_guidance.evaluation import evaluate, summary
 
     row: dict[str, Any] = {"run_id": spec.run_id, "index": spec.index, "engine": spec.engine}
@@ -382,7 +390,7 @@ def run_point(spec: RunSpec, threads: int = 1) -> dict[str, Any]:
         sc = perturbed(scenario_from_dict(copy.deepcopy(spec.scenario)), spec.perturb)
         row["engine"] = resolve_engine(sc, spec.engine)
         if row["engine"] == "fly":
-            traj, sc = fly_scenario(sc)
+            traj, sc = fly_in_own_process(sc, fly_timeout_s) if own_process else fly_scenario(sc)
         else:
             traj = simulate_scenario(sc, row["engine"], threads=threads)
         crit = evaluate(traj, sc.params)
@@ -459,6 +467,126 @@ def fly_scenario(sc: Scenario) -> tuple[Any, Scenario]:
     return run.trajectory, run.scenario
 
 
+class FlightError(SwarmGuidanceError, RuntimeError):
+    """A flown run's own process failed, was ended, or overran its time limit."""
+
+
+# The flight's process: ``python -c _CHILD IN OUT FD PPID`` (see _fly_child_main).
+_CHILD = "from swarm_guidance.sweep import _fly_child_main; _fly_child_main()"
+
+
+def fly_time_limit(sc: Scenario) -> float:
+    """Wall seconds a flown run of ``sc`` may take in its own process before it is ended: two
+    minutes for start-up, plus the simulated duration once per 20 aircraft (at least once).
+    Measured flights run 2.3x to 3.8x real time with 45 aircraft, 0.3x to 0.5x with 250
+    (docs/speed.md), so this is some five times the expected wall time or more."""
+    return 120.0 + float(sc.duration) * max(1.0, sc.n_agents / 20.0)
+
+
+def fly_in_own_process(sc: Scenario, timeout_s: float | None = None) -> tuple[Any, Scenario]:
+    """:func:`fly_scenario` in a child process of this one; the calling thread only waits.
+
+    Why: a lock-step flight is CPU-bound under the GIL, so two flights in threads of one
+    process run slower than one after the other (bench fly pair case, 0.7x); in processes of
+    their own, a Dask worker with K threads flies K runs at once on K cores. The child dies with
+    this process (PR_SET_PDEATHSIG on Linux, and everywhere a pipe whose only writer is this
+    process: it reads end-of-file when this process ends), so a killed worker leaves no flight
+    behind holding its ports. The scenario goes in and the trajectory comes back pickled
+    through files in a temporary folder. Raises FlightError if the child fails (with its error),
+    ends without a result (its exit status and the end of its stderr), or runs past
+    ``timeout_s`` (default :func:`fly_time_limit`; then it is killed). A lock-step flight is
+    deterministic, so the result equals the same flight flown in this process.
+    """
+    import pickle
+    import subprocess
+    import sys
+    import tempfile
+
+    limit = fly_time_limit(sc) if timeout_s is None else float(timeout_s)
+    with tempfile.TemporaryDirectory(prefix="sweep-fly-") as tmp:
+        inp, out, err = Path(tmp, "in.pickle"), Path(tmp, "out.pickle"), Path(tmp, "stderr.txt")
+        inp.write_bytes(pickle.dumps(sc, protocol=pickle.HIGHEST_PROTOCOL))
+        watch_r, watch_w = os.pipe()  # both ends non-inheritable: no other child holds them
+        try:
+            with err.open("wb") as ferr:
+                proc = subprocess.Popen(
+                    [sys.executable, "-c", _CHILD, str(inp), str(out), str(watch_r),
+                     str(os.getpid())],
+                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=ferr,
+                    pass_fds=(watch_r,), close_fds=True,
+                )  # fmt: skip
+        except BaseException:
+            os.close(watch_w)
+            raise
+        finally:
+            os.close(watch_r)
+        try:
+            code = proc.wait(timeout=limit)
+        except subprocess.TimeoutExpired:
+            raise FlightError(f"the flight's process ran past its time limit of {limit:.0f} s "
+                              "and was killed") from None  # fmt: skip
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait()
+            os.close(watch_w)
+        if not out.exists():
+            how = f"signal {-code}" if code < 0 else f"exit status {code}"
+            tail = err.read_bytes()[-1500:].decode("utf-8", "replace").strip()
+            raise FlightError(f"the flight's process ended with {how} and no result"
+                              + (f"; its stderr ends: {tail}" if tail else ""))  # fmt: skip
+        result = pickle.loads(out.read_bytes())
+    if result[0] != "ok":
+        e = FlightError(f"in the flight's process: {result[1]}")
+        e.add_note(f"the flight's process's traceback:\n{result[2]}")  # kept in the row
+        raise e
+    traj, flown = result[1]
+    return traj, flown
+
+
+def _die_with_parent(watch_fd: int, parent_pid: int) -> None:
+    """End this process when its parent ends: at once by the kernel on Linux
+    (PR_SET_PDEATHSIG), and on any POSIX system when the pipe ``watch_fd`` reads end-of-file
+    (the parent holds its only write end)."""
+    import signal
+    import sys
+    import threading
+
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL))
+    if os.getppid() != parent_pid:  # the parent ended before the line above
+        os._exit(70)
+
+    def watch() -> None:
+        try:
+            os.read(watch_fd, 1)  # nothing is ever written: returns when the writer is gone
+        finally:
+            os._exit(70)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
+def _fly_child_main() -> None:
+    """The flight's process (see fly_in_own_process): argv is IN OUT FD PPID."""
+    import pickle
+    import sys
+
+    inp, out, fd, ppid = sys.argv[1:5]
+    _die_with_parent(int(fd), int(ppid))
+    try:
+        sc = pickle.loads(Path(inp).read_bytes())
+        result: tuple[Any, ...] = ("ok", fly_scenario(sc))
+    except Exception as e:  # reported to the parent, which records it in the run's row
+        result = ("failed", f"{type(e).__name__}: {e}",
+                  "".join(traceback.format_exception(e))[-3000:])  # fmt: skip
+    part = Path(out + ".part")
+    part.write_bytes(pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
+    os.replace(part, out)  # whole or absent: a parent never reads half a result
+
+
 def simulate_scenario(sc: Scenario, engine: str = "kernel", threads: int | None = None) -> Any:
     """Simulate a scenario with the compiled kernel or the reference simulator."""
     if engine == "kernel":
@@ -513,16 +641,28 @@ class SweepResult:
     report: Path | None
 
 
-def connect(scheduler: str | None, workers: int | None) -> tuple[Any, Any]:
+def connect(
+    scheduler: str | None, workers: int | None, runs_per_worker: int = 1
+) -> tuple[Any, Any]:
     """(client, cluster): a client of the scheduler at ``scheduler`` (cluster None), or of a
-    new local cluster on 127.0.0.1 with ``workers`` single-threaded processes (default: one
-    per core), which the caller closes after the client."""
+    new local cluster on 127.0.0.1 with ``workers`` processes (default: one per core, divided
+    by runs_per_worker) of ``runs_per_worker`` threads each, which the caller closes after the
+    client. A worker runs as many runs at once as it has threads; a flown run waits in its
+    thread on a process of its own, so a worker of K threads flies K runs on K cores. The
+    workers of an existing cluster have the threads they were started with
+    (``dask worker --nthreads K``)."""
     from distributed import Client, LocalCluster
 
+    if type(runs_per_worker) is not int or runs_per_worker < 1:
+        raise ValueError(f"runs_per_worker must be an integer >= 1, got {runs_per_worker!r}")
     if scheduler:
+        if runs_per_worker != 1:
+            raise ValueError("runs_per_worker sizes a local cluster; the workers of an existing "
+                             "one run as many runs at once as their threads "
+                             "(dask worker --nthreads K)")  # fmt: skip
         return Client(scheduler), None
-    n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(host="127.0.0.1", n_workers=n, threads_per_worker=1,
+    n = workers or max(1, (os.cpu_count() or 1) // runs_per_worker)
+    cluster = LocalCluster(host="127.0.0.1", n_workers=n, threads_per_worker=runs_per_worker,
                            processes=True, dashboard_address="127.0.0.1:0")  # fmt: skip
     return Client(cluster), cluster
 
@@ -534,6 +674,8 @@ def run_sweep(
     client: Any = None,
     scheduler: str | None = None,
     workers: int | None = None,
+    runs_per_worker: int = 1,
+    fly_timeout_s: float | None = None,
     progress: bool = True,
     retry_failed: bool = False,
     figures: bool = True,
@@ -542,7 +684,9 @@ def run_sweep(
     """Run the sweep's unfinished runs on Dask and write rows, results.parquet and the report.
 
     client: an existing ``distributed.Client``; else ``scheduler`` (tcp://HOST:PORT) or a local
-    cluster on 127.0.0.1 with ``workers`` single-threaded processes (default: one per core).
+    cluster on 127.0.0.1 with ``workers`` processes of ``runs_per_worker`` threads (default:
+    as many single-threaded processes as cores; see :func:`connect`). Each flown run is flown
+    in a process of its own, killed after ``fly_timeout_s`` (default :func:`fly_time_limit`).
     on_row(row, client) is called after each row is recorded (for tests and monitoring).
     """
     from distributed import as_completed
@@ -558,7 +702,7 @@ def run_sweep(
     cluster = None
     own_client = client is None
     if todo and client is None:
-        client, cluster = connect(scheduler, workers)
+        client, cluster = connect(scheduler, workers, runs_per_worker)
     bar = None
     try:
         if todo:
@@ -567,9 +711,10 @@ def run_sweep(
 
                 bar = tqdm(total=len(sweep.runs), initial=skipped, desc=sweep.name, unit="run")
             futures = {
-                client.submit(run_point, s, key=f"sweep-{sweep.name}-{s.run_id}", pure=False): s
+                client.submit(run_point, s, fly_timeout_s=fly_timeout_s,
+                              key=f"sweep-{sweep.name}-{s.run_id}", pure=False): s
                 for s in todo
-            }
+            }  # fmt: skip
             _end_torn_line(outdir / ROWS_FILE)
             with (outdir / ROWS_FILE).open("a", encoding="utf-8") as journal:
                 for fut in as_completed(list(futures)):
@@ -810,6 +955,7 @@ def _main(args: argparse.Namespace) -> int:
         print(f"{len(sweep.runs)} runs")
         return 0
     res = run_sweep(sweep, args.out, scheduler=args.scheduler, workers=args.workers,
+                    runs_per_worker=args.runs_per_worker, fly_timeout_s=args.fly_timeout,
                     progress=not args.quiet, retry_failed=args.retry_failed,
                     figures=not args.no_figures)  # fmt: skip
     n_failed = sum(1 for r in res.rows if r.get("status") != "ok")
@@ -827,7 +973,14 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     s.add_argument("sweep", help="sweep TOML file")
     s.add_argument("--out", required=True, help="output folder (resumed if it exists)")
     s.add_argument("--scheduler", help="address of an existing Dask scheduler, tcp://HOST:PORT")
-    s.add_argument("--workers", type=int, help="local cluster worker processes (default: cores)")
+    s.add_argument("--workers", type=int,
+                   help="local worker processes (default: cores / runs per worker)")  # fmt: skip
+    s.add_argument("--runs-per-worker", type=int, default=1, metavar="K",
+                   help="runs each local worker holds at once (its threads; each flown run in a "
+                        "process of its own, so K flights on K cores; default 1)")  # fmt: skip
+    s.add_argument("--fly-timeout", type=float, metavar="S",
+                   help="wall seconds a flown run may take before it is killed and recorded as "
+                        "failed (default: 120 + duration x max(1, aircraft / 20))")  # fmt: skip
     s.add_argument("--engine", choices=ENGINES, help="override the sweep file's engine")
     s.add_argument("--retry-failed", action="store_true", help="re-run runs that failed")
     s.add_argument("--list", action="store_true", help="list the runs and exit")

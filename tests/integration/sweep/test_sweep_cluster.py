@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import os
-import signal
 from pathlib import Path
 from typing import Any
 
@@ -22,28 +20,11 @@ from swarm_guidance.sweep import (
     sweep_from_dict,
 )
 from swarm_guidance.sweep import perturbed as perturb_scenario
-from tests.integration.sweep.conftest import short_sweep
+from tests.integration.sweep.conftest import same as _same
+from tests.integration.sweep.conftest import short_sweep, worker_killer
+from tests.integration.sweep.conftest import stable as _stable
 
 pytestmark = pytest.mark.timeout(240)
-
-VOLATILE = {"wall_s", "host"}
-
-
-def _stable(row: dict[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in row.items() if k not in VOLATILE}
-
-
-def _same(a: dict[str, Any], b: dict[str, Any]) -> bool:
-    """Equal rows; NaN equals NaN (a waypoint never reached)."""
-    if a.keys() != b.keys():
-        return False
-    for k in a:
-        x, y = a[k], b[k]
-        if isinstance(x, float) and isinstance(y, float) and math.isnan(x) and math.isnan(y):
-            continue
-        if x != y:
-            return False
-    return True
 
 
 def test_rows_equal_running_each_scenario_alone(client, tmp_path):
@@ -79,17 +60,7 @@ def test_rows_equal_running_each_scenario_alone(client, tmp_path):
 def test_killing_a_worker_mid_sweep_still_completes(client, tmp_path):
     sweep = sweep_from_dict(short_sweep({"gains.kc1": [3.0, 4.0, 5.0, 6.0, 7.0, 8.0]},
                                         duration=2.0))  # fmt: skip
-    killed: list[int] = []
-
-    def kill_busy_worker(row: dict[str, Any], c: Any) -> None:
-        if killed:
-            return
-        busy = [w for w, keys in c.processing().items() if keys]
-        if not busy:
-            return
-        pid = c.run(os.getpid, workers=[busy[0]])[busy[0]]
-        os.kill(pid, signal.SIGKILL)
-        killed.append(pid)
+    kill_busy_worker, killed = worker_killer()
 
     res = run_sweep(sweep, tmp_path, client=client, progress=False, figures=False,
                     on_row=kill_busy_worker)  # fmt: skip
