@@ -135,11 +135,15 @@ def main(argv: list[str] | None = None) -> int:
               f"{r.extra['ratio_p99']:.3f} (p99); {r.extra['frames_per_s_received']} frames/s "
               "received", flush=True)  # fmt: skip
     if "fly" in only:
-        from bench.fly import case_fly, case_fly_pair
+        from bench.fly import case_fly, case_fly_pair, case_fly_processes
 
         done(case_fly(45, seconds=4.0 if q else 20.0, warm_s=2.0 if q else 3.0))
         done(case_fly(250, seconds=1.0 if q else 5.0, warm_s=1.0 if q else 2.0))
         done(case_fly_pair(seconds=4.0 if q else 20.0))
+        # the aircraft in two worker processes against in-process, alternated
+        done(case_fly_processes(45, seconds=4.0 if q else 20.0, warm_s=2.0 if q else 3.0))
+        done(case_fly_processes(250, seconds=1.0 if q else 5.0, warm_s=1.0 if q else 2.0,
+                                rounds=1 if q else 2))  # fmt: skip
     total = time.perf_counter() - t_start
     out = Path(args.out)
     out.write_text(_report(results, warm, total, q), encoding="utf-8")

@@ -11,6 +11,7 @@ at all, the floor of any flown run).
 from __future__ import annotations
 
 import contextlib
+import os
 import time
 import timeit
 from pathlib import Path
@@ -133,6 +134,98 @@ def case_fly(n: int, seconds: float, warm_s: float = 3.0) -> Result:
         theirs, ours = decode_us()
         r.extra["decode_us_per_msg_pymavlink"] = round(theirs, 2)
         r.extra["decode_us_per_msg_one_pass"] = round(ours, 2)
+    return r
+
+
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) process ``pid`` has used."""
+    with open(f"/proc/{pid}/stat") as f:
+        ticks = f.read().rsplit(") ", 1)[1].split()
+    return (int(ticks[11]) + int(ticks[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _split_flight(n: int, warm_s: float, seconds: float, processes: int) -> dict[str, Any]:
+    """The flight of :func:`_flight` with the aircraft in ``processes`` worker processes (0:
+    in this one), timed apart: the aircraft's advance (the parent waiting on its children)
+    and the service's tick. Also returns the measured seconds' records and final states."""
+    from swarm_guidance.service.fly import ClosedLoop, FlyOptions
+
+    sc, offset = _scenario(n)
+    opts = FlyOptions(base_port=free_base_port(n), altitude_offset_m=offset, tlog=False,
+                      lambda2_period_s=None if n <= 45 else 1.0,
+                      aircraft_processes=processes)  # fmt: skip
+    loop = ClosedLoop(sc, opts)
+    try:
+        loop.run(warm_s)
+        k0 = len(loop.recorder.rows)
+        period = 1.0 / opts.rate_hz
+        pids = loop.aircraft_pids
+        sim0, wall0, cpu0 = loop.time_s, time.perf_counter(), time.process_time()
+        kids0 = [_cpu_s(p) for p in pids]
+        advance_s = tick_s = 0.0
+        t_end = sim0 + seconds
+        while loop.time_s < t_end - 1e-9:  # ClosedLoop.run, timed in two parts
+            t0 = time.perf_counter()
+            loop.advance(period)
+            t1 = time.perf_counter()
+            loop.tick()
+            advance_s += t1 - t0
+            tick_s += time.perf_counter() - t1
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        kids = [_cpu_s(p) - c for p, c in zip(pids, kids0, strict=True)]
+        sim = loop.time_s - sim0
+        rows = loop.recorder.rows[k0:]
+        final = loop.aircraft_state()
+    finally:
+        loop.close()
+    return {"wall_s": wall, "cpu_s": cpu, "children_cpu_s": kids, "sim_s": sim,
+            "advance_s": advance_s, "tick_s": tick_s, "rows": rows, "final": final}  # fmt: skip
+
+
+def _same_records(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether two flights' tick records (every field but wall times) and final aircraft
+    states are equal bit for bit."""
+    from swarm_guidance.service.fly_workers import differences
+
+    return not differences(a["rows"], b["rows"]) and not differences(a["final"], b["final"])
+
+
+def case_fly_processes(n: int, seconds: float, warm_s: float = 3.0, processes: int = 2,
+                       rounds: int = 2) -> Result:  # fmt: skip
+    """`fly` with n aircraft in ``processes`` worker processes against the same flight with
+    the aircraft in this process, alternated ``rounds`` times in this run (the best round of
+    each is reported; the machine is shared): real-time factors, CPU, where the wall time
+    goes (the aircraft's advance against the service's tick), and whether the records of
+    every pair of flights are identical."""
+    theres, heres = [], []
+    for _ in range(rounds):
+        theres.append(_split_flight(n, warm_s, seconds, processes))
+        heres.append(_split_flight(n, warm_s, seconds, 0))
+    there = min(theres, key=lambda f: f["wall_s"])
+    here = min(heres, key=lambda f: f["wall_s"])
+    target = 10.0 if n <= 45 else 1.0
+    r = Result(f"fly, {n} aircraft in {processes} processes", n, there["sim_s"],
+               there["wall_s"], here["wall_s"], "the same flight, the aircraft in-process",
+               f">= {target:g}x real time")  # fmt: skip
+    r.met = (r.ratio or 0.0) >= target
+    sim = there["sim_s"]
+    kids = there["children_cpu_s"]
+    periods = len(there["rows"])
+    r.extra["real_time_rounds"] = [round(f["sim_s"] / f["wall_s"], 2) for f in theres]
+    r.extra["real_time_in_process_rounds"] = [round(f["sim_s"] / f["wall_s"], 2) for f in heres]
+    r.extra["real_time_in_process"] = round(here["sim_s"] / here["wall_s"], 2)
+    r.extra["real_time_cpu"] = round(sim / (there["cpu_s"] + sum(kids)), 2)
+    r.extra["real_time_cpu_in_process"] = round(here["sim_s"] / here["cpu_s"], 2)
+    # lock-step on free cores: the parent's tick, then the slowest child's advance
+    r.extra["real_time_lock_step_bound"] = round(sim / (there["cpu_s"] + max(kids)), 2)
+    r.extra["parent_cpu_ms_per_period"] = round(there["cpu_s"] / periods * 1e3, 2)
+    r.extra["children_cpu_ms_per_period"] = [round(k / periods * 1e3, 2) for k in kids]
+    for key, fl in (("", there), ("_in_process", here)):
+        k = len(fl["rows"])
+        r.extra[f"aircraft_ms_per_period{key}"] = round(fl["advance_s"] / k * 1e3, 2)
+        r.extra[f"service_ms_per_period{key}"] = round(fl["tick_s"] / k * 1e3, 2)
+    r.extra["records_identical"] = all(_same_records(a, b) for a in theres for b in heres)
+    r.extra["ticks_compared"] = periods
     return r
 
 
