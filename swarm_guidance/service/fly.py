@@ -351,7 +351,8 @@ class ClosedLoop:
 
     def close(self) -> None:
         try:
-            self.release = self.service.release(wait=self.advance)
+            if self._workers is None or not self._workers.failed:  # else they cannot fly
+                self.release = self.service.release(wait=self.advance)
         finally:
             self.links.close()
             self._close_aircraft()

@@ -228,7 +228,7 @@ def serve(conn: Connection) -> None:
 class _Worker:
     proc: subprocess.Popen[bytes]
     conn: Connection
-    exited: int  # a pidfd of the child: readable once it has exited
+    exited: int  # a pidfd of the child, readable once it has exited (-1: none)
     first: int
     n_aircraft: int
     pending: int = 0  # commands sent whose answer has not been read
@@ -250,6 +250,8 @@ class AircraftWorkers:
     def __init__(self, specs: Sequence[GroupSpec]) -> None:
         self._workers: list[_Worker] = []
         self.dt_s = 0.0
+        #: A child failed or died: the flight cannot go on (nor release its aircraft).
+        self.failed = False
         try:
             for spec in specs:
                 self._workers.append(self._spawn(spec))
@@ -272,8 +274,8 @@ class AircraftWorkers:
             raise
         finally:
             theirs.close()
-        w = _Worker(proc, Connection(ours.detach()), os.pidfd_open(proc.pid), spec.first,
-                    spec.n_aircraft)  # fmt: skip
+        exited = os.pidfd_open(proc.pid) if hasattr(os, "pidfd_open") else -1  # Linux
+        w = _Worker(proc, Connection(ours.detach()), exited, spec.first, spec.n_aircraft)
         w.conn.send(spec)  # answered by "ready"
         w.pending = 1
         return w
@@ -283,15 +285,26 @@ class AircraftWorkers:
         w.conn.send(cmd)
         w.pending += 1
 
-    @staticmethod
-    def _answer(w: _Worker, kind: str, timeout_s: float) -> tuple[Any, ...]:
+    def _answer(self, w: _Worker, kind: str, timeout_s: float) -> tuple[Any, ...]:
         """The answer to ``w``'s newest command, which must be ``kind``; answers still owed
         for earlier commands (an advance interrupted in the parent) are read and dropped."""
+        try:
+            return self._read(w, kind, timeout_s)
+        except AircraftProcessError:
+            self.failed = True
+            raise
+
+    @staticmethod
+    def _read(w: _Worker, kind: str, timeout_s: float) -> tuple[Any, ...]:
         deadline = time.monotonic() + timeout_s
+        watch: list[Any] = [w.conn] if w.exited < 0 else [w.conn, w.exited]
         while True:
             left = deadline - time.monotonic()
-            if left <= 0 or not wait([w.conn, w.exited], left):
+            if left <= 0:
                 raise AircraftProcessError(f"{w.name} did not answer within {timeout_s:g} s")
+            # without a pidfd, look at the child once a second
+            if not wait(watch, min(left, 1.0)) and w.proc.poll() is None:
+                continue
             try:
                 if not w.conn.poll():
                     raise EOFError
@@ -347,8 +360,9 @@ class AircraftWorkers:
                 w.proc.wait()
             with contextlib.suppress(OSError):
                 w.conn.close()
-            with contextlib.suppress(OSError):
-                os.close(w.exited)
+            if w.exited >= 0:
+                with contextlib.suppress(OSError):
+                    os.close(w.exited)
         self._workers = []
 
 

@@ -131,6 +131,23 @@ def test_children_end_when_the_flight_raises(error):
     assert _wait_gone(pids) == []
 
 
+def test_a_child_that_dies_is_reported_and_the_others_are_closed():
+    import signal
+
+    sc = load_scenario(THESIS / "2d-run1.toml")
+    loop = ClosedLoop(sc, FlyOptions(base_port=28760, tlog=False, aircraft_processes=2))
+    pids = loop.aircraft_pids
+    try:
+        loop.run(0.2)
+        os.kill(pids[1], signal.SIGKILL)
+        with pytest.raises(AircraftProcessError, match=r"aircraft 3\.\.5.*exited"):
+            loop.run(1.0)
+    finally:
+        loop.close()  # no release to fly: it only closes
+    assert loop.release is None
+    assert _wait_gone(pids) == []
+
+
 def test_children_die_with_a_killed_parent(tmp_path):
     script = (
         "import os, sys, time\n"
