@@ -36,8 +36,28 @@ separation, waypoint times, wall time; a failed run has ``status = "failed"`` an
 parameter.
 
 Runs go to a local Dask cluster on 127.0.0.1 sized to the machine (one single-threaded worker
-process per core) or, with ``--scheduler tcp://HOST:PORT``, to an existing cluster whose workers
-have this package installed. A worker lost mid-run has its runs re-run elsewhere by Dask.
+process per core; with ``--runs-per-worker K``, cores / K worker processes of K threads, or
+``--workers N`` of them) or, with ``--scheduler tcp://HOST:PORT``, to an existing cluster whose
+workers have this package installed (each holds as many runs at once as it has threads,
+``dask worker --nthreads K``). A worker lost mid-run has its runs re-run elsewhere by Dask.
+
+Flown runs (``engine = "fly"``) are placed as follows. Each is flown in a process of its own,
+started by the Dask task (:func:`fly_in_own_process`), the worker's thread only waiting on it:
+a worker of K threads flies K runs at once on K cores. In threads of one process they would
+share one core, since a lock-step flight is CPU-bound under the GIL (two ran at 0.7x the
+throughput of one after the other; bench/fly.py, pair case). Each flight takes a block of UDP
+ports on 127.0.0.1 that is free when it starts (:func:`free_base_port`). The flight's process
+dies with its worker (PR_SET_PDEATHSIG on Linux; everywhere, a pipe from the worker whose
+end-of-file ends it), so a killed worker leaves no flight holding ports and Dask re-runs its
+runs elsewhere; a flight that fails, or runs past ``--fly-timeout`` (default
+:func:`fly_time_limit`) and is killed, is a failed row with its error. A lock-step flight is
+deterministic: its row is the same whichever process flies it. Starting the process costs
+about a second per run (Python, imports, loading the compiled law; bench/sweep_fly.py), small
+against flights of a minute or more. Kinematic runs stay in the worker's thread, so K > 1
+does not speed them up.
+
+The option is named ``--runs-per-worker`` rather than after Dask's threads: it says what a
+worker holds at once, and the flights do not run in those threads.
 """
 
 from __future__ import annotations
