@@ -78,6 +78,9 @@ PARALLEL_AGENTS_MIN = 500
 LAMBDA2_MAX_AGENTS = 2000
 #: Chunks of the half list (fixed, so that the sums do not depend on the number of cores).
 CHUNKS = 4
+#: Runs of logged samples in the dense diagnostics (each done in order, the runs on the
+#: cores): within a run, λ2 is solved again only where the graph changed.
+DIAG_BLOCKS = 8
 #: With several cores, the loop runs in pieces of about this wall time, each on one core or
 #: on all, whichever was faster when last measured; the slower is re-measured every
 #: REPROBE_EVERY pieces. On a machine shared with other work the parallel path can be much
@@ -394,9 +397,16 @@ def _agent_range(
     kc1, kp1, ko1, kd = p[P_KC1], p[P_KP1], p[P_KO1], p[P_KD]
     kc2, kp2, ko2 = p[P_KC2], p[P_KP2], p[P_KO2]
     kc3, kp3, ko3 = p[P_KC3], p[P_KP3], p[P_KO3]
-    ucrs, ua, ur, uq = p[P_UCRS], p[P_UA], p[P_UR], p[P_UQ]
+    ucrs = p[P_UCRS]
     is3d = p[P_3D] != 0.0
     gx, gy, gz = target[0], target[1], target[2]
+    # The terms first, in a loop without branches (SIMD code), then the saturation scheme
+    # in a loop of its own. The gain function's factor is worked out as gain_table does
+    # (the same operations on the same numbers), which also covers given pairs that repeat
+    # a neighbour (degree >= n).
+    big = n >= 2
+    n1 = n + 1.0
+    nm1 = n - 1.0
     for i in range(i0, i1):
         f0 = f1 = f2 = f3 = f4 = f5 = f6 = deg = 0.0
         for c in range(nch):
@@ -409,47 +419,47 @@ def _agent_range(
             f6 += acc[c, i, 6]
             deg += acc[c, i, 7]
         deg_out[i] = deg
-        d = int(deg)
-        # (Given pairs may repeat a neighbour: then the formula itself, as gain_scale.)
-        scale = gains[d] if d < n else (1.0 - deg / (n + 1.0)) / (n - 1.0)
+        scale = (1.0 - deg / n1) / nm1 if big else 0.0
         u = x[i, 12]
         tx, ty, tz = x[i, 3], x[i, 4], x[i, 5]
         nx, ny, nz = x[i, 6], x[i, 7], x[i, 8]
-        if informed[i]:
-            ex, ey, ez = x[i, 0] - gx, x[i, 1] - gy, x[i, 2] - gz
-        else:
-            ex, ey, ez = 0.0, 0.0, 0.0
-        a0 = -kc1 * scale * (deg * u - f6)
-        a1 = -kp1 * scale * (f0 * tx + f1 * ty + f2 * tz)
-        a2 = -ko1 * (ex * tx + ey * ty + ez * tz)
-        a3 = -kd * (u - ucrs)
-        r0 = kc2 * scale * (f3 * nx + f4 * ny + f5 * nz)
-        r1 = -kp2 * scale * (f0 * nx + f1 * ny + f2 * nz)
-        r2 = -ko2 * (ex * nx + ey * ny + ez * nz)
-        terms[i, 0, 0] = a0
-        terms[i, 0, 1] = a1
-        terms[i, 0, 2] = a2
-        terms[i, 0, 3] = a3
-        terms[i, 1, 0] = r0
-        terms[i, 1, 1] = r1
-        terms[i, 1, 2] = r2
+        inf = informed[i]
+        ex = x[i, 0] - gx if inf else 0.0
+        ey = x[i, 1] - gy if inf else 0.0
+        ez = x[i, 2] - gz if inf else 0.0
+        terms[i, 0, 0] = -kc1 * scale * (deg * u - f6)
+        terms[i, 0, 1] = -kp1 * scale * (f0 * tx + f1 * ty + f2 * tz)
+        terms[i, 0, 2] = -ko1 * (ex * tx + ey * ty + ez * tz)
+        terms[i, 0, 3] = -kd * (u - ucrs)
+        terms[i, 1, 0] = kc2 * scale * (f3 * nx + f4 * ny + f5 * nz)
+        terms[i, 1, 1] = -kp2 * scale * (f0 * nx + f1 * ny + f2 * nz)
+        terms[i, 1, 2] = -ko2 * (ex * nx + ey * ny + ez * nz)
         terms[i, 1, 3] = 0.0
-        ctrl[i, 0] = _saturate(a0, a1, a2, a3, ua, p, idx)
-        ctrl[i, 1] = _saturate(r0, r1, r2, 0.0, ur, p, idx)
-        if is3d:
-            bx, by, bz = x[i, 9], x[i, 10], x[i, 11]
-            q0 = kc3 * scale * (f3 * bx + f4 * by + f5 * bz)
-            q1 = -kp3 * scale * (f0 * bx + f1 * by + f2 * bz)
-            q2 = -ko3 * (ex * bx + ey * by + ez * bz)
-            terms[i, 2, 0] = q0
-            terms[i, 2, 1] = q1
-            terms[i, 2, 2] = q2
-            terms[i, 2, 3] = 0.0
-            ctrl[i, 2] = _saturate(q0, q1, q2, 0.0, uq, p, idx)
+        bx, by, bz = x[i, 9], x[i, 10], x[i, 11]
+        q0 = kc3 * scale * (f3 * bx + f4 * by + f5 * bz)
+        q1 = -kp3 * scale * (f0 * bx + f1 * by + f2 * bz)
+        q2 = -ko3 * (ex * bx + ey * by + ez * bz)
+        terms[i, 2, 0] = q0 if is3d else 0.0
+        terms[i, 2, 1] = q1 if is3d else 0.0
+        terms[i, 2, 2] = q2 if is3d else 0.0
+        terms[i, 2, 3] = 0.0
+    scheme = p[P_SCHEME]
+    for c in range(3):
+        lim = p[P_UA + c]
+        if c == 2 and not is3d:
+            for i in range(i0, i1):
+                ctrl[i, 2] = 0.0
+        elif scheme == 0.0:
+            for i in range(i0, i1):
+                ctrl[i, c] = terms[i, c, 0] + terms[i, c, 1] + terms[i, c, 2] + terms[i, c, 3]
+        elif scheme == 1.0:
+            for i in range(i0, i1):
+                v = terms[i, c, 0] + terms[i, c, 1] + terms[i, c, 2] + terms[i, c, 3]
+                ctrl[i, c] = min(max(v, -lim), lim)
         else:
-            for m in range(4):
-                terms[i, 2, m] = 0.0
-            ctrl[i, 2] = 0.0
+            for i in range(i0, i1):
+                t = terms[i, c]
+                ctrl[i, c] = _saturate(t[0], t[1], t[2], t[3], lim, p, idx)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1022,36 +1032,62 @@ def _diagnostics_dense(
     """K, J_H, J_F, J_T and λ2 of every logged sample, the samples spread over the cores.
 
     R, T (K, n, 3); u (K, n); targets (K, 3); out (K, 5). λ2 from a dense Laplacian, for
-    small swarms only (O(n^2) memory per sample).
+    small swarms only (O(n^2) memory per sample). λ2 depends on the graph alone, which
+    changes at few of the logged samples: the samples are cut into DIAG_BLOCKS runs, each
+    done in order, and a sample whose Laplacian equals the previous one's takes its λ2
+    (the same matrix, the same eigen-solve, the same value) instead of solving again.
     """
     n_log, n = u.shape
     rs = p[P_RSEN]
     rs2 = rs * rs
-    for k in prange(n_log):
-        _node_parts(R[k], T[k], u[k], targets[k], informed, out[k])
-        L = np.zeros((n, n)) if want_lambda2 else np.zeros((1, 1))
-        jf = 0.0
-        for i in range(n):
-            for j in range(i + 1, n):
-                dx = R[k, i, 0] - R[k, j, 0]
-                dy = R[k, i, 1] - R[k, j, 1]
-                dz = R[k, i, 2] - R[k, j, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                if d2 <= rs2:
-                    jf += _pair_energy(math.sqrt(d2), p, c0)
-                    if want_lambda2:
-                        L[i, j] = -1.0
-                        L[j, i] = -1.0
-                        L[i, i] += 1.0
-                        L[j, j] += 1.0
-        out[k, 2] = jf
-        if want_lambda2 and n >= 2:
-            w = np.linalg.eigvalsh(L)
-            out[k, 4] = max(w[1], 0.0)
-        elif n < 2:
-            out[k, 4] = 0.0
-        else:
-            out[k, 4] = np.nan
+    nb = min(DIAG_BLOCKS, n_log)
+    for blk in prange(nb):
+        k0 = blk * n_log // nb
+        k1 = (blk + 1) * n_log // nb
+        m = n if want_lambda2 else 1
+        L = np.zeros((m, m))
+        Lp = np.zeros((m, m))
+        lam = np.nan
+        have = False
+        for k in range(k0, k1):
+            _node_parts(R[k], T[k], u[k], targets[k], informed, out[k])
+            if want_lambda2:
+                L[:, :] = 0.0
+            jf = 0.0
+            for i in range(n):
+                for j in range(i + 1, n):
+                    dx = R[k, i, 0] - R[k, j, 0]
+                    dy = R[k, i, 1] - R[k, j, 1]
+                    dz = R[k, i, 2] - R[k, j, 2]
+                    d2 = dx * dx + dy * dy + dz * dz
+                    if d2 <= rs2:
+                        jf += _pair_energy(math.sqrt(d2), p, c0)
+                        if want_lambda2:
+                            L[i, j] = -1.0
+                            L[j, i] = -1.0
+                            L[i, i] += 1.0
+                            L[j, j] += 1.0
+            out[k, 2] = jf
+            if want_lambda2 and n >= 2:
+                same = have
+                if same:
+                    for i in range(n):
+                        for j in range(n):
+                            if L[i, j] != Lp[i, j]:
+                                same = False
+                                break
+                        if not same:
+                            break
+                if not same:
+                    w = np.linalg.eigvalsh(L)
+                    lam = max(w[1], 0.0)
+                    Lp[:, :] = L
+                    have = True
+                out[k, 4] = lam
+            elif n < 2:
+                out[k, 4] = 0.0
+            else:
+                out[k, 4] = np.nan
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
