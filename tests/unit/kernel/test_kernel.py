@@ -247,3 +247,23 @@ def test_spec_10_extensions_are_refused_not_ignored():
         simulate_fast(problem, sc.initial, sc.dt, 0.1, 10)
     with pytest.raises(ValueError, match="thesis law only"):
         kernel_controls(sc.initial, sc.waypoints_m[0], sc.informed, params)
+
+
+@pytest.mark.parametrize("log_every", [10, 400])
+def test_dense_lambda2_reused_only_for_the_same_graph(log_every):
+    """Dense diagnostics solve λ2 again only where the graph changed from the previous
+    logged sample: every sample's λ2 is still graph.lambda2 of its own graph, on a run whose
+    graph both changes and stays the same between samples (and one with fewer samples than
+    kernel.DIAG_BLOCKS)."""
+    from swarm_guidance import kernel
+
+    sc = load_scenario(THESIS / "3d-run2.toml")
+    tr = simulate_fast(sc.problem(), sc.initial, sc.dt, 4.0, log_every)
+    graphs = [pairs_direct(tr.R[k], sc.params.agent.sensing_range) for k in range(tr.t.shape[0])]
+    same = [np.array_equal(a, b) for a, b in zip(graphs[:-1], graphs[1:], strict=True)]
+    if log_every == 10:
+        assert any(same) and not all(same)
+    else:
+        assert tr.t.shape[0] < kernel.DIAG_BLOCKS
+    for k, pairs in enumerate(graphs):
+        assert tr.lambda2[k] == pytest.approx(graph.lambda2(sc.n_agents, pairs), rel=1e-10)
