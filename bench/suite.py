@@ -96,7 +96,7 @@ def warm_up() -> float:
 
 def case_thesis(dense_s: float = 4.0) -> Result:
     """Thesis 3D run 2: 45 agents, 120 s at dt 2 ms (log every 10 steps, λ2 and V included);
-    the kernel's wall time is the median of three runs."""
+    the kernel's wall time is the median of three runs; the target is issue 12's."""
     sc = thesis_45()
     walls = []
     for _ in range(3):  # the machine is shared: the median of three runs
@@ -108,8 +108,8 @@ def case_thesis(dense_s: float = 4.0) -> Result:
     ref = _dense(sc, dense_s) * sc.duration / dense_s
     r = Result("thesis 3D run 2", sc.n_agents, sc.duration, wall, ref,
                f"dense numpy over {dense_s:g} s, x{sc.duration / dense_s:g}",
-               "<= 3 s wall and >= 25x dense")  # fmt: skip
-    r.met = wall <= 3.0 and (r.speedup or 0.0) >= 25.0
+               "<= 1.5 s wall and >= 50x dense")  # fmt: skip
+    r.met = wall <= 1.5 and (r.speedup or 0.0) >= 50.0
     r.extra["wall_s_of_three_runs"] = [round(w, 3) for w in walls]
     r.extra["waypoint_times"] = [float(t) for t in traj.waypoint_times]
     r.extra["lambda2_end"] = float(traj.lambda2[-1])
@@ -117,14 +117,15 @@ def case_thesis(dense_s: float = 4.0) -> Result:
 
 
 def case_1000(duration: float = 60.0, dense_s: float = 0.02) -> Result:
-    """1 000 agents, 3D, r_sen 60 m, r_sep 20 m, compact start, 60 s at dt 2 ms."""
+    """1 000 agents, 3D, r_sen 60 m, r_sep 20 m, compact start, 60 s at dt 2 ms; the target
+    (issue 12) is twice real time."""
     sc = large_swarm(1000, duration, 0.002, 100)
     wall, traj = _timed(lambda: simulate_fast(sc.problem(), sc.initial, sc.dt, duration, 100))
     ref = _dense(replace(sc, log_every=100), dense_s) * duration / dense_s
     r = Result("1 000 agents", 1000, duration, wall, ref,
                f"dense numpy over {dense_s:g} s, x{duration / dense_s:g}",
-               "real time (60 s in <= 60 s)")  # fmt: skip
-    r.met = wall <= duration
+               "2x real time (60 s in <= 30 s)")  # fmt: skip
+    r.met = wall <= duration / 2.0
     r.extra["steps_on_both_cores"] = traj.extra["parallel_step_fraction"]
     r.extra["log_every"] = 100
     r.extra["min_distance_m"] = float(traj.min_distance_step)
