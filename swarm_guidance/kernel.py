@@ -26,6 +26,15 @@ measures itself, using all cores only while that is faster (on a machine shared 
 work, starting threads at every RK4 stage can cost more than it gains). Small swarms run on one
 core: per stage the work is a few microseconds, less than the cost of starting threads.
 
+The per-agent law (:func:`_agent_range`) computes the twelve terms in a loop without branches
+(the target term under a select, the gain function's factor worked out as
+:func:`gain_table` does), which compiles to SIMD code, and applies the saturation scheme in a
+loop of its own: about a quarter of the earlier per-agent cost (45 agents: 0.7 against 2.8 µs
+per RK4 stage). The pair sums of a small swarm stay the buffered three passes of
+:func:`_rows`; a structure-of-arrays variant that puts every pair through g (no compaction)
+measured no faster over the thesis run, where a third of the pairs are out of range for much
+of it (docs/speed.md, "The kinematic kernel").
+
 The arithmetic follows the reference's: the neighbour test bit for bit; g(r)/r in the same
 order of operations, with the exponential of :mod:`swarm_guidance.kernel_math` (within 1 ulp
 of numpy's, and vectorised: the pair loop buffers each row's neighbours and evaluates g over
@@ -37,7 +46,10 @@ the thesis scenarios).
 samples (:func:`diagnostics`): compiled, over the cores, with the formulas of
 :func:`swarm_guidance.energy.energy` (equal to rounding), and λ2 as
 :func:`swarm_guidance.graph.lambda2` computes it (dense up to graph.DENSE_LAMBDA2_MAX agents,
-compiled; sparse above, by that function itself). λ2 is skipped (NaN) above
+compiled; sparse above, by that function itself). λ2 depends on the graph alone, which
+changes at few logged samples: the dense diagnostics go through the samples in order, in
+DIAG_BLOCKS runs over the cores, and reuse the previous sample's λ2 where the Laplacian is
+the same (the same matrix gives the same value). λ2 is skipped (NaN) above
 :data:`LAMBDA2_MAX_AGENTS` agents unless asked for, as each sample then costs a sparse
 eigen-solve.
 """
