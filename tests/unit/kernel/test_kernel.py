@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import replace
 from pathlib import Path
@@ -260,9 +261,10 @@ def test_dense_lambda2_reused_only_for_the_same_graph(log_every):
     sc = load_scenario(THESIS / "3d-run2.toml")
     tr = simulate_fast(sc.problem(), sc.initial, sc.dt, 4.0, log_every)
     graphs = [pairs_direct(tr.R[k], sc.params.agent.sensing_range) for k in range(tr.t.shape[0])]
-    same = [np.array_equal(a, b) for a, b in zip(graphs[:-1], graphs[1:], strict=True)]
+    same = [np.array_equal(a, b) for a, b in itertools.pairwise(graphs)]
     if log_every == 10:
-        assert any(same) and not all(same)
+        assert any(same)
+        assert not all(same)
     else:
         assert tr.t.shape[0] < kernel.DIAG_BLOCKS
     for k, pairs in enumerate(graphs):
