@@ -31,7 +31,9 @@ inclusive) and ``choice`` (a list). Every run is identified by a hash of its ful
 document, perturbation and engine, so an interrupted sweep resumes where it stopped: finished
 runs (``DIR/rows.jsonl``, one JSON row per line, appended as runs finish) are skipped.
 ``DIR/results.parquet`` holds one row per run (parameters, every criterion, λ2, minimum
-separation, waypoint times, wall time; a failed run has ``status = "failed"`` and its error).
+separation, waypoint times; where and when it ran: ``host``, the worker's ``pid``,
+``started_at`` in epoch seconds and ``wall_s``; a failed run has ``status = "failed"`` and its
+error).
 ``DIR/report.md`` and ``DIR/figures/`` show the success rate of each criterion over each swept
 parameter.
 
@@ -42,8 +44,8 @@ workers have this package installed (each holds as many runs at once as it has t
 ``dask worker --nthreads K``). A worker lost mid-run has its runs re-run elsewhere by Dask.
 
 Flown runs (``engine = "fly"``) are placed as follows. Each is flown in a process of its own,
-started by the Dask task (:func:`fly_in_own_process`), the worker's thread only waiting on it:
-a worker of K threads flies K runs at once on K cores. In threads of one process they would
+not in the worker's (:func:`fly_in_own_process`), the worker's thread only waiting on it: a
+worker of K threads flies K runs at once on K cores. In threads of one process they would
 share one core, since a lock-step flight is CPU-bound under the GIL (two ran at 0.7x the
 throughput of one after the other; bench/fly.py, pair case). Each flight takes a block of UDP
 ports on 127.0.0.1 that is free when it starts (:func:`free_base_port`). The flight's process
@@ -51,10 +53,10 @@ dies with its worker (PR_SET_PDEATHSIG on Linux; everywhere, a pipe from the wor
 end-of-file ends it), so a killed worker leaves no flight holding ports and Dask re-runs its
 runs elsewhere; a flight that fails, or runs past ``--fly-timeout`` (default
 :func:`fly_time_limit`) and is killed, is a failed row with its error. A lock-step flight is
-deterministic: its row is the same whichever process flies it. Starting the process costs
-about a second per run (Python, imports, loading the compiled law; bench/sweep_fly.py), small
-against flights of a minute or more. Kinematic runs stay in the worker's thread, so K > 1
-does not speed them up.
+deterministic: its row is the same whichever process flies it. Starting a flight process
+costs about a second (Python, imports, loading the compiled law), so each worker thread keeps
+its own for the next flight, and starts a new one only after a flight failed. Kinematic runs
+stay in the worker's thread, so K > 1 does not speed them up.
 
 The option is named ``--runs-per-worker`` rather than after Dask's threads: it says what a
 worker holds at once, and the flights do not run in those threads.
@@ -70,6 +72,7 @@ import json
 import math
 import os
 import socket
+import threading
 import time
 import tomllib
 import traceback
@@ -399,12 +402,15 @@ def run_point(
     threads: the kernel's threads (kinematic runs). A flown run is flown in a process of its
     own (:func:`fly_in_own_process`, its time limit ``fly_timeout_s``, default
     :func:`fly_time_limit`) unless ``own_process`` is False (then in this process, as
-    :func:`fly_scenario`); the row is the same either way.
+    :func:`fly_scenario`); the row is the same either way, but for where and when it ran
+    (``host``, ``pid``, ``started_at``, ``wall_s``).
     """
     from swarm_guidance.evaluation import evaluate, summary
 
     row: dict[str, Any] = {"run_id": spec.run_id, "index": spec.index, "engine": spec.engine}
     row.update({f"param:{k}": _param_value(v) for k, v in spec.params.items()})
+    # where and when it ran: which runs a worker held at once
+    row.update(pid=os.getpid(), started_at=time.time())
     t0 = time.perf_counter()
     try:
         sc = perturbed(scenario_from_dict(copy.deepcopy(spec.scenario)), spec.perturb)
@@ -491,8 +497,10 @@ class FlightError(SwarmGuidanceError, RuntimeError):
     """A flown run's own process failed, was ended, or overran its time limit."""
 
 
-# The flight's process: ``python -c _CHILD IN OUT FD PPID`` (see _fly_child_main).
-_CHILD = "from swarm_guidance.sweep import _fly_child_main; _fly_child_main()"
+# A flight process: ``python -c _CHILD REQUESTS RESULTS WATCH PPID`` (see _flight_process_main).
+_CHILD = "from swarm_guidance.sweep import _flight_process_main; _flight_process_main()"
+_FLIGHT_EXIT_PARENT_GONE = 70
+_flight_processes = threading.local()  # .process: this thread's _FlightProcess
 
 
 def fly_time_limit(sc: Scenario) -> float:
@@ -504,64 +512,122 @@ def fly_time_limit(sc: Scenario) -> float:
 
 
 def fly_in_own_process(sc: Scenario, timeout_s: float | None = None) -> tuple[Any, Scenario]:
-    """:func:`fly_scenario` in a child process of this one; the calling thread only waits.
+    """:func:`fly_scenario` in a process of its own; the calling thread only waits.
 
     Why: a lock-step flight is CPU-bound under the GIL, so two flights in threads of one
     process run slower than one after the other (bench fly pair case, 0.7x); in processes of
-    their own, a Dask worker with K threads flies K runs at once on K cores. The child dies with
-    this process (PR_SET_PDEATHSIG on Linux, and everywhere a pipe whose only writer is this
-    process: it reads end-of-file when this process ends), so a killed worker leaves no flight
-    behind holding its ports. The scenario goes in and the trajectory comes back pickled
-    through files in a temporary folder. Raises FlightError if the child fails (with its error),
-    ends without a result (its exit status and the end of its stderr), or runs past
-    ``timeout_s`` (default :func:`fly_time_limit`; then it is killed). A lock-step flight is
-    deterministic, so the result equals the same flight flown in this process.
+    their own, a Dask worker with K threads flies K runs at once on K cores. Each thread has
+    one flight process, started at its first flight and kept for the next ones (starting one
+    costs about a second: Python, imports, loading the compiled law), and a new one after a
+    flight that failed. The process dies with this one (PR_SET_PDEATHSIG on Linux, and
+    everywhere a pipe whose only writer is this process, which it reads end-of-file from when
+    this process ends), so a killed worker leaves no flight behind holding its ports. The
+    scenario goes there and the trajectory comes back pickled through pipes. Raises FlightError
+    if the flight fails (with its error and, as a note, its traceback), if the process ends
+    without a result (its exit status and the end of its stderr), or if no result comes within
+    ``timeout_s`` (default :func:`fly_time_limit`; the process is then killed). A lock-step
+    flight is deterministic: the result equals the same flight flown in this process.
     """
-    import pickle
-    import subprocess
-    import sys
-    import tempfile
-
     limit = fly_time_limit(sc) if timeout_s is None else float(timeout_s)
-    with tempfile.TemporaryDirectory(prefix="sweep-fly-") as tmp:
-        inp, out, err = Path(tmp, "in.pickle"), Path(tmp, "out.pickle"), Path(tmp, "stderr.txt")
-        inp.write_bytes(pickle.dumps(sc, protocol=pickle.HIGHEST_PROTOCOL))
-        watch_r, watch_w = os.pipe()  # both ends non-inheritable: no other child holds them
-        try:
-            with err.open("wb") as ferr:
-                proc = subprocess.Popen(
-                    [sys.executable, "-c", _CHILD, str(inp), str(out), str(watch_r),
-                     str(os.getpid())],
-                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=ferr,
-                    pass_fds=(watch_r,), close_fds=True,
-                )  # fmt: skip
-        except BaseException:
-            os.close(watch_w)
-            raise
-        finally:
-            os.close(watch_r)
-        try:
-            code = proc.wait(timeout=limit)
-        except subprocess.TimeoutExpired:
-            raise FlightError(f"the flight's process ran past its time limit of {limit:.0f} s "
-                              "and was killed") from None  # fmt: skip
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
-            os.close(watch_w)
-        if not out.exists():
-            how = f"signal {-code}" if code < 0 else f"exit status {code}"
-            tail = err.read_bytes()[-1500:].decode("utf-8", "replace").strip()
-            raise FlightError(f"the flight's process ended with {how} and no result"
-                              + (f"; its stderr ends: {tail}" if tail else ""))  # fmt: skip
-        result = pickle.loads(out.read_bytes())
-    if result[0] != "ok":
-        e = FlightError(f"in the flight's process: {result[1]}")
-        e.add_note(f"the flight's process's traceback:\n{result[2]}")  # kept in the row
-        raise e
+    proc: _FlightProcess | None = getattr(_flight_processes, "process", None)
+    if proc is None or not proc.alive():
+        if proc is not None:
+            proc.close()
+        proc = _flight_processes.process = _FlightProcess()
+    try:
+        result = proc.fly(sc, limit)
+        if result[0] != "ok":
+            e = FlightError(f"in the flight's process: {result[1]}")
+            e.add_note(f"the flight's process's traceback:\n{result[2]}")  # kept in the row
+            raise e
+    except BaseException:
+        close_flight_process()  # whatever state a failed flight left, the next starts clean
+        raise
     traj, flown = result[1]
     return traj, flown
+
+
+def close_flight_process() -> None:
+    """End this thread's flight process, if it has one (the next flight starts another)."""
+    proc: _FlightProcess | None = getattr(_flight_processes, "process", None)
+    _flight_processes.process = None
+    if proc is not None:
+        proc.close()
+
+
+class _FlightProcess:
+    """A process that flies the scenarios sent to it one after another (fly_in_own_process).
+
+    Three pipes: requests (pickled scenarios) to it, results (pickled tuples) from it, and a
+    watch pipe nothing is written to, whose end-of-file tells it this process has ended.
+    """
+
+    def __init__(self) -> None:
+        import subprocess
+        import sys
+        import tempfile
+        from multiprocessing.connection import Connection
+
+        req_r, req_w = os.pipe()  # all non-inheritable: no other child holds an end
+        res_r, res_w = os.pipe()
+        watch_r, self._watch_w = os.pipe()
+        self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 (open as long as the process)
+        child_fds = (req_r, res_w, watch_r)
+        try:
+            self.proc = subprocess.Popen(
+                [sys.executable, "-c", _CHILD, *map(str, child_fds), str(os.getpid())],
+                stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=self._stderr,
+                pass_fds=child_fds, close_fds=True,
+            )  # fmt: skip
+        except BaseException:
+            for fd in (req_w, res_r, self._watch_w):
+                os.close(fd)
+            self._stderr.close()
+            raise
+        finally:
+            for fd in child_fds:
+                os.close(fd)
+        self._requests = Connection(req_w, readable=False)
+        self._results = Connection(res_r, writable=False)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def fly(self, sc: Scenario, limit_s: float) -> tuple[Any, ...]:
+        """("ok", (trajectory, scenario)) or ("failed", error, traceback)."""
+        try:
+            self._requests.send(sc)
+            if not self._results.poll(limit_s):
+                raise FlightError(f"the flight's process gave no result within its time limit "
+                                  f"of {limit_s:.0f} s and was killed")  # fmt: skip
+            result: tuple[Any, ...] = self._results.recv()
+            return result
+        except (EOFError, OSError):  # it ended: a crash, a signal, the OOM killer
+            raise FlightError(self._ended()) from None
+
+    def _ended(self) -> str:
+        import subprocess
+
+        try:
+            code = self.proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            code = self.proc.wait()
+        how = f"signal {-code}" if code < 0 else f"exit status {code}"
+        self._stderr.seek(0, os.SEEK_END)
+        self._stderr.seek(max(0, self._stderr.tell() - 1500))
+        tail = self._stderr.read().decode("utf-8", "replace").strip()
+        return f"the flight's process ended with {how} and no result" + (
+            f"; its stderr ends: {tail}" if tail else "")  # fmt: skip
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+        self._requests.close()
+        self._results.close()
+        os.close(self._watch_w)
+        self._stderr.close()
 
 
 def _die_with_parent(watch_fd: int, parent_pid: int) -> None:
@@ -570,7 +636,6 @@ def _die_with_parent(watch_fd: int, parent_pid: int) -> None:
     (the parent holds its only write end)."""
     import signal
     import sys
-    import threading
 
     if sys.platform.startswith("linux"):
         import ctypes
@@ -578,33 +643,37 @@ def _die_with_parent(watch_fd: int, parent_pid: int) -> None:
         pr_set_pdeathsig = 1
         ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL))
     if os.getppid() != parent_pid:  # the parent ended before the line above
-        os._exit(70)
+        os._exit(_FLIGHT_EXIT_PARENT_GONE)
 
     def watch() -> None:
         try:
             os.read(watch_fd, 1)  # nothing is ever written: returns when the writer is gone
         finally:
-            os._exit(70)
+            os._exit(_FLIGHT_EXIT_PARENT_GONE)
 
     threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
-def _fly_child_main() -> None:
-    """The flight's process (see fly_in_own_process): argv is IN OUT FD PPID."""
-    import pickle
+def _flight_process_main() -> None:
+    """A flight process (see _FlightProcess): argv is REQUESTS RESULTS WATCH PPID."""
     import sys
+    from multiprocessing.connection import Connection
 
-    inp, out, fd, ppid = sys.argv[1:5]
-    _die_with_parent(int(fd), int(ppid))
-    try:
-        sc = pickle.loads(Path(inp).read_bytes())
-        result: tuple[Any, ...] = ("ok", fly_scenario(sc))
-    except Exception as e:  # reported to the parent, which records it in the run's row
-        result = ("failed", f"{type(e).__name__}: {e}",
-                  "".join(traceback.format_exception(e))[-3000:])  # fmt: skip
-    part = Path(out + ".part")
-    part.write_bytes(pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL))
-    os.replace(part, out)  # whole or absent: a parent never reads half a result
+    req_fd, res_fd, watch_fd, ppid = (int(x) for x in sys.argv[1:5])
+    _die_with_parent(watch_fd, ppid)
+    requests = Connection(req_fd, writable=False)
+    results = Connection(res_fd, readable=False)
+    while True:
+        try:
+            sc = requests.recv()
+        except EOFError:  # the parent closed its end: no more flights
+            return
+        try:
+            result: tuple[Any, ...] = ("ok", fly_scenario(sc))
+        except Exception as e:  # reported to the parent, which records it in the run's row
+            result = ("failed", f"{type(e).__name__}: {e}",
+                      "".join(traceback.format_exception(e))[-3000:])  # fmt: skip
+        results.send(result)
 
 
 def simulate_scenario(sc: Scenario, engine: str = "kernel", threads: int | None = None) -> Any:

@@ -41,11 +41,11 @@ def short_sweep(grid: dict[str, list[Any]], n_draws: int = 0, **top: Any) -> dic
     return doc
 
 
-VOLATILE = {"wall_s", "host"}
+VOLATILE = {"wall_s", "host", "pid", "started_at"}
 
 
 def stable(row: dict[str, Any]) -> dict[str, Any]:
-    """A row without what differs from one run of it to the next (wall time, host)."""
+    """A row without what differs from one run of it to the next (where and when it ran)."""
     return {k: v for k, v in row.items() if k not in VOLATILE}
 
 

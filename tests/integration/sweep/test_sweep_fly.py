@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import threading
 import time
 from dataclasses import fields, replace
 from typing import Any, cast
@@ -17,6 +16,7 @@ import pytest
 from swarm_guidance.scenario import load_scenario
 from swarm_guidance.sweep import (
     FlightError,
+    close_flight_process,
     connect,
     fly_in_own_process,
     fly_scenario,
@@ -29,7 +29,7 @@ from tests.integration.sweep.conftest import THESIS, same, short_sweep, stable, 
 
 pytestmark = pytest.mark.timeout(240)
 
-CHILD_MARK = "_fly_child_main"  # in the command line of a flight's own process
+CHILD_MARK = "_flight_process_main"  # in the command line of a flight process
 
 
 def flight_processes() -> list[int]:
@@ -77,19 +77,26 @@ def test_flown_points_on_two_workers_at_once(client, tmp_path):
 
 
 def test_a_run_flown_in_its_own_process_equals_it_flown_in_this_one():
+    """Records identical, the first flight of a new flight process and the next one in the
+    same process (kept for this thread) alike."""
     sc = replace(load_scenario(THESIS / "2d-run1.toml"), duration=3.0)
     here, sc_here = fly_scenario(sc)
-    there, sc_there = fly_in_own_process(sc)
     assert here.R.shape == (59, 6, 3)
-    for f in fields(here):
-        a, b = getattr(here, f.name), getattr(there, f.name)
-        if isinstance(a, np.ndarray):
-            assert np.array_equal(a, b, equal_nan=True), f.name
-        elif isinstance(a, float) and math.isnan(a):
-            assert math.isnan(b), f.name
-        else:
-            assert a == b, f.name
-    assert sc_there.params == sc_here.params  # the cruise raised alike
+    try:
+        for _ in range(2):
+            there, sc_there = fly_in_own_process(sc)
+            for f in fields(here):
+                a, b = getattr(here, f.name), getattr(there, f.name)
+                if isinstance(a, np.ndarray):
+                    assert np.array_equal(a, b, equal_nan=True), f.name
+                elif isinstance(a, float) and math.isnan(a):
+                    assert math.isnan(b), f.name
+                else:
+                    assert a == b, f.name
+            assert sc_there.params == sc_here.params  # the cruise raised alike
+            assert len(flight_processes()) == 1  # one, kept
+    finally:
+        close_flight_process()
     assert not flight_processes()
 
 
@@ -97,12 +104,13 @@ def test_a_flight_process_that_fails_or_overruns_gives_an_error_row():
     with pytest.raises(FlightError, match="in the flight's process: AttributeError") as info:
         fly_in_own_process(cast(Any, "not a scenario"), timeout_s=60.0)
     assert CHILD_MARK in "".join(info.value.__notes__)  # the child's traceback comes along
+    assert not flight_processes()  # not kept after a failure
     spec = sweep_from_dict(short_sweep({"gains.kc2": [3.0]}, engine="fly", duration=60.0)).runs[0]
     t0 = time.perf_counter()
     row = run_point(spec, fly_timeout_s=1.0)
     assert time.perf_counter() - t0 < 10.0
     assert row["status"] == "failed"
-    assert row["error"].startswith("FlightError: the flight's process ran past its time limit")
+    assert row["error"].startswith("FlightError: the flight's process gave no result within")
     assert not flight_processes()  # killed, not left flying
 
 
@@ -180,52 +188,38 @@ def test_runs_per_worker_sizes_a_local_cluster_only():
 
 def test_killing_a_worker_mid_flown_sweep_recovers_every_run(tmp_path):
     """Two local workers of two runs each (the sweep's own cluster): each holds two flights at
-    once; one worker is SIGKILLed while its flights are in the air; its flights' processes end
-    with it, Dask re-runs its runs, and every row equals that run flown alone here."""
+    once; one worker is SIGKILLed while a flight of its is in the air; its flight processes
+    end with it, Dask re-runs its runs, and every row equals that run flown alone here."""
     sweep = sweep_from_dict(short_sweep({"gains.kc2": [2.0, 3.0, 4.0, 5.0, 6.0, 7.0]},
                                         engine="fly", duration=5.0))  # fmt: skip
 
-    def flights_of_each_worker(c: Any) -> dict[str, list[int]]:
+    def flight_processes_of(c: Any, w: str) -> list[int]:
         def mine() -> list[int]:  # runs on the worker: pickled by value
             import psutil
 
             out = []
             for p in psutil.Process().children():
                 try:
-                    if "_fly_child_main" in " ".join(p.cmdline()):
+                    if "_flight_process_main" in " ".join(p.cmdline()):
                         out.append(p.pid)
                 except psutil.Error:
                     continue
             return out
 
-        return cast(dict[str, list[int]], c.run(mine))
+        return cast(list[int], c.run(mine, workers=[w])[w])
 
-    most_at_once = [0]
     lost: list[int] = []
+    gone_after_s: list[float] = []
 
-    def choose(c: Any) -> str | None:
-        flights = flights_of_each_worker(c)
-        w, pids = max(flights.items(), key=lambda kv: len(kv[1]))
-        if not pids:
-            return None
-        lost.extend(pids)
-        return w
+    def choose(c: Any) -> str | None:  # a worker running a run, with its flight processes
+        for w, keys in c.processing().items():
+            pids = flight_processes_of(c, w) if keys else []
+            if pids:
+                lost.extend(pids)
+                return str(w)
+        return None
 
     kill, killed = worker_killer(choose)
-
-    gone_after_s: list[float] = []
-    stop = threading.Event()
-
-    def count_flights_per_worker() -> None:  # the workers are this process's children
-        import psutil
-
-        while not stop.wait(0.05):
-            for w in psutil.Process().children():
-                try:
-                    n = sum(CHILD_MARK in " ".join(f.cmdline()) for f in w.children())
-                except psutil.Error:
-                    continue
-                most_at_once[0] = max(most_at_once[0], n)
 
     def on_row(row: dict[str, Any], c: Any) -> None:
         if killed:
@@ -237,20 +231,19 @@ def test_killing_a_worker_mid_flown_sweep_recovers_every_run(tmp_path):
                 time.sleep(0.02)
             gone_after_s.append(time.monotonic() - t0)
 
-    counter = threading.Thread(target=count_flights_per_worker, daemon=True)
-    counter.start()
-    try:
-        res = run_sweep(sweep, tmp_path, workers=2, runs_per_worker=2, progress=False,
-                        figures=False, on_row=on_row)  # fmt: skip
-    finally:
-        stop.set()
-        counter.join()
+    res = run_sweep(sweep, tmp_path, workers=2, runs_per_worker=2, progress=False,
+                    figures=False, on_row=on_row)  # fmt: skip
     assert killed, "no worker had a flight in the air when a row came back"
-    assert most_at_once[0] == 2  # a worker flew two runs at once
     assert lost
     assert gone_after_s[0] < 2.0, "a killed worker's flight outlived it"
     assert not any(alive(p) for p in lost)
     assert [r["status"] for r in res.rows] == ["ok"] * 6, [r.get("error") for r in res.rows]
+    # a worker held two runs at once: two of its rows overlap in time
+    spans: dict[int, list[tuple[float, float]]] = {}
+    for r in res.rows:
+        spans.setdefault(r["pid"], []).append((r["started_at"], r["started_at"] + r["wall_s"]))
+    assert any(a0 < b1 and b0 < a1 for v in spans.values()
+               for k, (a0, a1) in enumerate(v) for b0, b1 in v[k + 1:])  # fmt: skip
     for spec, row in zip(sweep.runs, res.rows, strict=True):
         alone = run_point(spec, own_process=False)
         assert same(stable(alone), stable(row)), spec.params
