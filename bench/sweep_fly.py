@@ -4,16 +4,18 @@ One case: the same sweep of ``runs`` flown runs (2D run 1, 6 JSBSim X8s, ``secon
 simulated each, ``gains.kc2`` swept so that every run is its own) on a local cluster of one
 worker holding one run at a time, then on one worker holding two at once
 (``--runs-per-worker 2``), in the same run of the benchmark. Each flown run is flown in a
-process of its own (:func:`swarm_guidance.sweep.fly_in_own_process`), so two runs at once on
-one worker are two processes on two cores; two flights in threads of one process ran at 0.7x
-the throughput instead (bench/fly.py, pair case). Baseline in the same run: the same runs on
-the first worker flown in the worker's own process, one at a time, which is what a run's own
-process costs (its start, imports and the law's load, and the trajectory pickled back).
+flight process, not the worker's (:func:`swarm_guidance.sweep.fly_in_own_process`; one per
+worker thread, kept from run to run), so two runs at once on one worker are two processes on
+two cores; two flights in threads of one process ran at 0.7x the throughput instead
+(bench/fly.py, pair case). Also in the same run: the same runs on the first worker flown in
+the worker's own process, one at a time, which shows what the flight process costs (the
+scenario and the trajectory pickled through pipes).
 
-Both clusters are started and each has run a one-run sweep of a short flight before the
-timing; the times are those of :func:`swarm_guidance.sweep.run_sweep` over the whole sweep
-(rows, results and report written, no figures), the two clusters taking turns ``repeats``
-times, the fastest of each kept. ``python -m bench.sweep_fly [--quick]`` runs it alone.
+Both clusters are started and every worker thread has flown a short flight (its flight
+process started) before the timing; the times are those of
+:func:`swarm_guidance.sweep.run_sweep` over the whole sweep (rows, results and report written,
+no figures), the two clusters taking turns ``repeats`` times, the fastest of each kept.
+``python -m bench.sweep_fly [--quick]`` runs it alone.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from bench.suite import Result
 
@@ -51,10 +55,10 @@ def _timed_sweep(client: Any, sweep: Any) -> tuple[float, list[dict[str, Any]]]:
     return wall, res.rows
 
 
-def _warm(client: Any) -> None:
-    """A one-run sweep of a one-second flight: the worker's and this process's imports (the
-    law, pyarrow for the results) done before the timing."""
-    _timed_sweep(client, _sweep(1, 1.0, "warm"))
+def _warm(client: Any, threads: int) -> None:
+    """A sweep of one one-second flight per worker thread, at once: this process's imports
+    (pyarrow for the results), the worker's and each thread's flight process started."""
+    _timed_sweep(client, _sweep(threads, 1.0, "warm"))
 
 
 def case_sweep_fly(runs: int = 4, seconds: float = 20.0, repeats: int = 2) -> Result:
@@ -67,13 +71,16 @@ def case_sweep_fly(runs: int = 4, seconds: float = 20.0, repeats: int = 2) -> Re
     load_before = os.getloadavg()
     clusters = {k: connect(None, 1, runs_per_worker=k) for k in (1, 2)}
     walls: dict[int, list[float]] = {1: [], 2: []}
+    run_walls: dict[int, list[float]] = {1: [], 2: []}  # each run's own wall time
     here: list[float] = []
     try:
-        for client, _cluster in clusters.values():
-            _warm(client)
+        for k, (client, _cluster) in clusters.items():
+            _warm(client, k)
         for rep in range(repeats):
             for k, (client, _cluster) in clusters.items():
-                walls[k].append(_timed_sweep(client, _sweep(runs, seconds, f"b{k}-{rep}"))[0])
+                wall, rows = _timed_sweep(client, _sweep(runs, seconds, f"b{k}-{rep}"))
+                walls[k].append(wall)
+                run_walls[k] += [r["wall_s"] for r in rows]
             # the same runs flown in the worker's own process, one at a time
             specs = _sweep(runs, seconds, f"here-{rep}").runs
             t0 = time.perf_counter()
@@ -92,7 +99,11 @@ def case_sweep_fly(runs: int = 4, seconds: float = 20.0, repeats: int = 2) -> Re
     r.extra["wall_s_1_at_a_time"] = [round(x, 2) for x in walls[1]]
     r.extra["wall_s_2_at_once"] = [round(x, 2) for x in walls[2]]
     r.extra["wall_s_1_at_a_time_in_worker_process"] = [round(x, 2) for x in here]
-    r.extra["own_process_cost_s_per_run"] = round((one - min(here)) / runs, 2)
+    r.extra["flight_process_cost_s_per_run"] = round((one - min(here)) / runs, 2)
+    # a run's wall time at 2 at once over that at 1: 1 if each flight had a core of its own,
+    # 2 if the two shared one (the machine's other work holding the other)
+    r.extra["run_wall_s_median_1_at_a_time"] = round(float(np.median(run_walls[1])), 2)
+    r.extra["run_wall_s_median_2_at_once"] = round(float(np.median(run_walls[2])), 2)
     r.extra["load_average_before"] = [round(x, 2) for x in load_before]
     r.extra["load_average_after"] = [round(x, 2) for x in os.getloadavg()]
     r.extra["cores"] = os.cpu_count()
