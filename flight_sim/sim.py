@@ -626,6 +626,13 @@ class FlightSim:
         """Make the next step recompute the navigation commands (after a setpoint change)."""
         self._cmd = None
 
+    @property
+    def navigation_due(self) -> bool:
+        """Whether the next step runs navigation for every aircraft: every ``nav_divider``
+        steps, and sooner after a setpoint change on any aircraft (which shortens everyone's
+        navigation step, ``dt_nav``: the one way aircraft of one FlightSim affect each other)."""
+        return self._cmd is None or self.steps % self.nav_divider == 0
+
     def pos_enu_m(self) -> FloatArray:
         """Positions ``(n, 3)`` ENU about home, m (a view: do not modify)."""
         if self._enu_stale:

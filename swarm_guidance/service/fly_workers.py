@@ -12,9 +12,15 @@ The parent keeps the service and the clock. Per control period it tells every ch
 advance (:class:`AircraftWorkers`), the children step in parallel, and it waits until all
 report done before the service's tick. The service reads its sockets only at its tick and an
 aircraft reads its own only between steps, so every socket sees the same datagrams in the same
-order as in-process, and the records are the same bit for bit: an aircraft's flight model and
-controllers touch no other aircraft's state (per-aircraft arrays, one JSBSim FDM each), so
-aircraft ``k..m`` of a small :class:`FlightSim` compute what they compute in the big one.
+order as in-process, and the records are the same bit for bit.
+
+Aircraft ``k..m`` of a small :class:`~flight_sim.sim.FlightSim` compute what they compute in
+the swarm's: each has its own JSBSim FDM and its own rows of every array, and nothing draws
+random numbers, but for one coupling: a setpoint on any aircraft makes the next step run
+navigation for all of them (``FlightSim.navigation_due``), with a shorter navigation step.
+The groups therefore agree before every step, over a socket between every two children,
+whether navigation runs (:meth:`AircraftGroup.agree`); at every third step it runs anyway and
+there is nothing to agree.
 
 A child ignores SIGINT (the parent, in the same process group, handles Ctrl-C and closes
 it) and ends when its command pipe closes, so it dies with its parent however that ends.
@@ -65,11 +71,15 @@ class AircraftGroup:
     """Aircraft of a flown run and their endpoints, serviced as flight-sim services them.
 
     ``cut`` arguments are indices into this group's aircraft whose service link is cut.
+    ``peers``: a socket to each other group of the swarm (none in-process), through which the
+    groups agree before every step whether navigation runs (:meth:`agree`).
     """
 
-    def __init__(self, sim: FlightSim, runner: SwarmRunner) -> None:
+    def __init__(self, sim: FlightSim, runner: SwarmRunner,
+                 peers: Sequence[socket.socket] = ()) -> None:  # fmt: skip
         self.sim = sim
         self.runner = runner
+        self.peers = list(peers)
         self._poller: tuple[tuple[int, ...], select.poll] | None = None
 
     def io(self, cut: set[int] | frozenset[int]) -> None:
@@ -117,10 +127,43 @@ class AircraftGroup:
         done = 0
         while done < steps:
             self.io(cut)
+            self.agree()
             k = min(div, steps - done)
             self.sim.step(k)
             done += k
         self.io(cut)
+
+    def agree(self) -> None:
+        """Navigation runs at the next step in every group if it is due in any: one FlightSim
+        of the whole swarm runs it for every aircraft after a setpoint on any of them
+        (:attr:`FlightSim.navigation_due`), so groups that agree compute what it computes.
+        Nothing to agree at a step where it runs anyway. Raises AircraftProcessError if a
+        peer is gone."""
+        sim = self.sim
+        if not self.peers or sim.steps % sim.nav_divider == 0:
+            return
+        mine = sim.navigation_due
+        due = mine
+        try:
+            for p in self.peers:
+                p.sendall(b"\x01" if mine else b"\x00")
+            for p in self.peers:
+                got = p.recv(1)
+                if not got:
+                    raise ConnectionResetError
+                due = due or got == b"\x01"
+        except OSError as e:  # not the command pipe's: this child goes on to report it
+            raise AircraftProcessError("another aircraft worker closed its link to this one") from e
+        if due and not mine:
+            sim.invalidate()
+
+    def close_peers(self) -> None:
+        """Close the links to the other groups (they then fail at their next agreement
+        instead of waiting for this one)."""
+        for p in self.peers:
+            with contextlib.suppress(OSError):
+                p.close()
+        self.peers = []
 
 
 @dataclass(frozen=True)
@@ -156,7 +199,7 @@ def start_rows(start: RingStart, first: int, n: int) -> RingStart:
                              for f in fields(start)})  # fmt: skip
 
 
-def build_group(spec: GroupSpec) -> AircraftGroup:
+def build_group(spec: GroupSpec, peers: Sequence[socket.socket] = ()) -> AircraftGroup:
     """The group's FlightSim and runner, placed on their start, as ClosedLoop builds the whole
     swarm's: aircraft ``first + j`` has its port, ground-station port and system id."""
     from flight_sim.runner import SwarmRunner
@@ -177,10 +220,10 @@ def build_group(spec: GroupSpec) -> AircraftGroup:
     except BaseException:
         runner.close()
         raise
-    return AircraftGroup(sim, runner)
+    return AircraftGroup(sim, runner, peers)
 
 
-def serve(conn: Connection) -> None:
+def serve(conn: Connection, peers: Sequence[socket.socket] = ()) -> None:
     """A child's loop: build the group the first message describes, then answer commands
     until "close" or the pipe closes.
 
@@ -190,7 +233,7 @@ def serve(conn: Connection) -> None:
     """
     try:
         spec: GroupSpec = conn.recv()
-        group = build_group(spec)
+        group = build_group(spec, peers)
     except EOFError:
         return
     except Exception:
@@ -218,8 +261,10 @@ def serve(conn: Connection) -> None:
             except (BrokenPipeError, ConnectionResetError):
                 return
             except Exception:
+                group.close_peers()  # the flight cannot go on: nobody waits for this group
                 conn.send(("error", traceback.format_exc()))
     finally:
+        group.close_peers()
         group.runner.close()
     conn.send(("closed",))
 
@@ -252,9 +297,24 @@ class AircraftWorkers:
         self.dt_s = 0.0
         #: A child failed or died: the flight cannot go on (nor release its aircraft).
         self.failed = False
+        # a link between every two groups, for their agreement on navigation steps
+        links: dict[int, list[socket.socket]] = {j: [] for j in range(len(specs))}
         try:
-            for spec in specs:
-                self._workers.append(self._spawn(spec))
+            for j in range(len(specs)):
+                for k in range(j + 1, len(specs)):
+                    a, b = socket.socketpair()
+                    links[j].append(a)
+                    links[k].append(b)
+            for j, spec in enumerate(specs):
+                self._workers.append(self._spawn(spec, links[j]))
+        except BaseException:
+            self.close()
+            raise
+        finally:
+            for socks in links.values():
+                for sock in socks:
+                    sock.close()
+        try:
             for w in self._workers:
                 self.dt_s = float(self._answer(w, "ready", START_TIMEOUT_S)[1])
         except BaseException:
@@ -262,12 +322,13 @@ class AircraftWorkers:
             raise
 
     @staticmethod
-    def _spawn(spec: GroupSpec) -> _Worker:
+    def _spawn(spec: GroupSpec, peers: Sequence[socket.socket]) -> _Worker:
         ours, theirs = socket.socketpair()
+        fds = [theirs.fileno(), *(p.fileno() for p in peers)]
         try:
             proc = subprocess.Popen(
-                [sys.executable, "-m", "swarm_guidance.service.fly_workers", str(theirs.fileno())],
-                pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL,
+                [sys.executable, "-m", "swarm_guidance.service.fly_workers", *map(str, fds)],
+                pass_fds=fds, stdin=subprocess.DEVNULL,
             )  # fmt: skip
         except BaseException:
             ours.close()
@@ -325,10 +386,20 @@ class AircraftWorkers:
         """Every child flies ``steps`` FDM steps (``AircraftGroup.advance``) at once; returns
         when all are done. ``cut``: the swarm's aircraft indices whose link is cut."""
         cmd = ("advance", int(steps), frozenset(cut))
-        for w in self._workers:
-            self._send(w, *cmd)
-        for w in self._workers:
-            self._answer(w, "done", ADVANCE_TIMEOUT_S)
+        try:
+            for w in self._workers:
+                self._send(w, *cmd)
+            for w in self._workers:
+                self._answer(w, "done", ADVANCE_TIMEOUT_S)
+        except (AircraftProcessError, OSError) as e:
+            self.failed = True
+            # a child that died makes the others fail at their next agreement: name it
+            for w in self._workers:
+                if w.proc.poll() is not None:
+                    raise AircraftProcessError(
+                        f"{w.name} exited with status {w.proc.returncode}"
+                    ) from e
+            raise
 
     def state(self) -> AircraftState:
         """Every aircraft's state, in swarm order."""
@@ -398,8 +469,9 @@ def _main(argv: list[str]) -> int:
     # Ctrl-C reaches the whole process group: the parent handles it and closes us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     conn = Connection(int(argv[0]))
+    peers = [socket.socket(fileno=int(fd)) for fd in argv[1:]]
     with contextlib.suppress(BrokenPipeError, ConnectionResetError):
-        serve(conn)
+        serve(conn, peers)
     return 0
 
 

@@ -202,3 +202,70 @@ def test_a_child_that_cannot_bind_its_port_is_reported_and_none_is_left():
     finally:
         taken.close()
     assert _our_workers() == []
+
+
+class _NoLinks:
+    """A runner with no endpoints: AircraftGroup's socket service does nothing."""
+
+    class config:
+        io_divider = 2
+
+    endpoints: list = []  # noqa: RUF012
+    gcs_endpoints: list = []  # noqa: RUF012
+    autopilots: list = []  # noqa: RUF012
+
+
+def _sims(n_groups):
+    """FlightSims of 2D run 1's six aircraft on their rings: one of all six, then the same
+    six in ``n_groups`` contiguous groups."""
+    from flight_sim.sim import FlightSim
+    from swarm_guidance.service.fly import aircraft_start
+    from swarm_guidance.service.fly_workers import start_rows
+
+    sc = load_scenario(THESIS / "2d-run1.toml")
+    start = aircraft_start("circling", sc.initial.R + np.array([0.0, 0.0, 100.0]),
+                           sc.initial.T, sc.initial.u)  # fmt: skip
+    out = []
+    for first, k in [(0, 6), *group_slices(6, n_groups)]:
+        sim = FlightSim(k)
+        st = start_rows(start, first, k)
+        sim.place(st.pos_enu_m, st.course_rad, st.airspeed_mps, st.center_en_m, st.direction)
+        out.append(sim)
+    return out
+
+
+@pytest.mark.parametrize("agree", [False, True])
+def test_groups_agree_on_navigation_steps_as_one_flightsim_runs_them(agree):
+    """A setpoint on one aircraft between navigation steps makes a FlightSim run navigation
+    for all its aircraft at the next step: the coupling between aircraft of one FlightSim.
+    Groups that agree before every step (AircraftGroup.agree) fly what the whole swarm's
+    FlightSim flies, bit for bit; groups that do not, do not."""
+    import socket
+    import threading
+
+    from swarm_guidance.service.fly_workers import AircraftGroup
+
+    whole, *parts = _sims(2)
+    a, b = socket.socketpair()
+    peers = [[a], [b]] if agree else [[], []]
+    groups = [AircraftGroup(sim, _NoLinks(), p) for sim, p in zip(parts, peers, strict=True)]
+    one = AircraftGroup(whole, _NoLinks())
+
+    def both(steps):
+        threads = [threading.Thread(target=g.advance, args=(steps, set())) for g in groups]
+        for th in threads:
+            th.start()
+        one.advance(steps, set())
+        for th in threads:
+            th.join(30.0)
+
+    both(2)  # step 2: no navigation step
+    whole.set_altitude(0, 130.0)
+    parts[0].set_altitude(0, 130.0)  # aircraft 0, in the first group only
+    both(240)
+    a.close()
+    b.close()
+    st = whole.state()
+    second = parts[1].state()  # aircraft 3..5, which got no setpoint
+    assert np.array_equal(st.pos_enu_m[3:], second.pos_enu_m) is agree
+    assert np.array_equal(st.pos_enu_m[:3], parts[0].state().pos_enu_m)
