@@ -570,7 +570,9 @@ class _FlightProcess:
 
         req_r, req_w = os.pipe()  # all non-inheritable: no other child holds an end
         res_r, res_w = os.pipe()
-        watch_r, self._watch_w = os.pipe()
+        watch_r, watch_w = os.pipe()
+        # a file object, so that the end closes with it if this thread ends without close()
+        self._watch = os.fdopen(watch_w, "wb", buffering=0)
         self._stderr = tempfile.TemporaryFile()  # noqa: SIM115 (open as long as the process)
         child_fds = (req_r, res_w, watch_r)
         try:
@@ -580,8 +582,9 @@ class _FlightProcess:
                 pass_fds=child_fds, close_fds=True,
             )  # fmt: skip
         except BaseException:
-            for fd in (req_w, res_r, self._watch_w):
+            for fd in (req_w, res_r):
                 os.close(fd)
+            self._watch.close()
             self._stderr.close()
             raise
         finally:
@@ -626,14 +629,15 @@ class _FlightProcess:
             self.proc.wait()
         self._requests.close()
         self._results.close()
-        os.close(self._watch_w)
+        self._watch.close()
         self._stderr.close()
 
 
 def _die_with_parent(watch_fd: int, parent_pid: int) -> None:
     """End this process when its parent ends: at once by the kernel on Linux
-    (PR_SET_PDEATHSIG), and on any POSIX system when the pipe ``watch_fd`` reads end-of-file
-    (the parent holds its only write end)."""
+    (PR_SET_PDEATHSIG, sent when the parent's thread that started this process ends, which
+    takes a worker thread's flight process with the thread), and on any POSIX system when the
+    pipe ``watch_fd`` reads end-of-file (the parent holds its only write end)."""
     import signal
     import sys
 

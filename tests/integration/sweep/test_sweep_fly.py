@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import signal
+import threading
 import time
 from dataclasses import fields, replace
 from typing import Any, cast
@@ -100,7 +103,7 @@ def test_a_run_flown_in_its_own_process_equals_it_flown_in_this_one():
     assert not flight_processes()
 
 
-def test_a_flight_process_that_fails_or_overruns_gives_an_error_row():
+def test_a_flight_that_fails_overruns_or_crashes_is_an_error_not_a_hang():
     with pytest.raises(FlightError, match="in the flight's process: AttributeError") as info:
         fly_in_own_process(cast(Any, "not a scenario"), timeout_s=60.0)
     assert CHILD_MARK in "".join(info.value.__notes__)  # the child's traceback comes along
@@ -112,14 +115,33 @@ def test_a_flight_process_that_fails_or_overruns_gives_an_error_row():
     assert row["status"] == "failed"
     assert row["error"].startswith("FlightError: the flight's process gave no result within")
     assert not flight_processes()  # killed, not left flying
+    # a flight process that dies mid-flight (a crash, the OOM killer) is an error, not a hang
+    errors: list[str] = []
+
+    def fly_long() -> None:
+        sc = replace(load_scenario(THESIS / "2d-run1.toml"), duration=120.0)
+        try:
+            fly_in_own_process(sc, timeout_s=60.0)
+        except FlightError as e:
+            errors.append(str(e))
+
+    flying = threading.Thread(target=fly_long)
+    flying.start()
+    deadline = time.monotonic() + 30.0
+    while not flight_processes() and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    os.kill(flight_processes()[0], signal.SIGKILL)
+    flying.join(30.0)
+    assert errors
+    assert errors[0].startswith("the flight's process ended with signal 9 and no result")
+    assert not flight_processes()
 
 
 def test_a_flight_process_ends_with_the_process_that_started_it(tmp_path):
     """A flight of two simulated minutes (some ten wall seconds) started by a process that is
     then SIGKILLed ends within two seconds; and the pipe alone (the portable way, the parent
     alive) ends a child once the parent's end of it closes."""
-    import os
-    import signal
     import subprocess
     import sys
 
