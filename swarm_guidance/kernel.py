@@ -229,9 +229,10 @@ def _rows(
                 w += 1
                 md = d2 if d2 < md else md
         rowend[i] = w
+    inv_c = 1.0 / cc
     for k in range(w):
         t = math.sqrt(g[k]) - r0
-        g[k] = a - b * exp_neg((t * t) / cc)
+        g[k] = a - b * exp_neg((t * t) * inv_c)
     k0 = 0
     for i in range(i0, i1):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
@@ -334,6 +335,151 @@ def _given_pairs(x: Array, p: Array, pairs: NDArray[np.int64], acc: Array) -> No
         acc[0, j, 6] += x[i, 12]
         acc[0, i, 7] += 1.0
         acc[0, j, 7] += 1.0
+
+
+# --------------------------------------------------------------------------- small swarms
+
+
+@njit(cache=True, error_model="numpy")
+def _soa(x: Array, s: Array) -> None:
+    """s[0:7, :n] = the columns X, Y, Z, TX, TY, TZ, u of the stacked state x (n, 13), each
+    contiguous (what the small-swarm pair passes read); s (8, npad), row 7 scratch."""
+    n = x.shape[0]
+    for m in range(6):
+        for i in range(n):
+            s[m, i] = x[i, m]
+    for i in range(n):
+        s[6, i] = x[i, 12]
+
+
+@njit(cache=True, error_model="numpy")
+def _direct_d2(s: Array, n: int, d2: Array) -> None:
+    """d2 (n (n - 1) / 2,) = squared distances of all pairs i < j, row after row (the order
+    of :func:`_rows`' direct list), computed as the reference's test computes them."""
+    X, Y, Z = s[0], s[1], s[2]
+    k = 0
+    for i in range(n):
+        xi, yi, zi = X[i], Y[i], Z[i]
+        Xs, Ys, Zs = X[i + 1 :], Y[i + 1 :], Z[i + 1 :]
+        out = d2[k:]
+        for q in range(n - 1 - i):
+            dx = xi - Xs[q]
+            dy = yi - Ys[q]
+            dz = zi - Zs[q]
+            out[q] = dx * dx + dy * dy + dz * dz
+        k += n - 1 - i
+
+
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _direct_g(d2: Array, p: Array, g: Array) -> None:
+    """g[k] = g(r)/r of pair k if it is a neighbour (d2[k] <= r_sen^2), else NaN, over the
+    whole list in one loop without a branch (SIMD code, no scalar tail per row). A neighbour's
+    g is finite (finite state and parameters), so NaN marks exactly the non-neighbours.
+
+    Contraction lets the exponential's Horner steps be fused multiply-adds (a third faster,
+    still within 1 ulp: tests/unit/kernel/test_kernel_math.py); d2 and the neighbour test are
+    computed without it, in :func:`_direct_d2`."""
+    rs = p[P_RSEN]
+    rs2 = rs * rs
+    a, b, r0 = p[P_A], p[P_B], p[P_R0]
+    inv_c = 1.0 / p[P_C]
+    for k in range(d2.shape[0]):
+        dk = d2[k]
+        t = math.sqrt(dk) - r0
+        gk = a - b * exp_neg((t * t) * inv_c)
+        g[k] = gk if dk <= rs2 else np.nan
+
+
+@njit(cache=True, error_model="numpy")
+def _direct_spread(g: Array, n: int, G: Array) -> None:
+    """The symmetric matrix G (n, npad): G[i, j] = G[j, i] = g of pair (i, j). The diagonal and
+    the padding columns are never written (NaN: not neighbours)."""
+    k = 0
+    for i in range(n):
+        row = G[i, i + 1 :]
+        gs = g[k:]
+        for q in range(n - 1 - i):
+            row[q] = gs[q]
+        for q in range(n - 1 - i):
+            G[i + 1 + q, i] = gs[q]
+        k += n - 1 - i
+
+
+@njit(cache=True, error_model="numpy", fastmath={"reassoc", "contract"})
+def _direct_sums(s: Array, n: int, G: Array, acc: Array) -> None:
+    """acc[0, i] = (F, S, sum u, degree) of agent i (the layout of :func:`_rows`) as pure
+    reductions over row i of G: F_i = sum_j g_ij (R_i - R_j), S_i = sum_j T_j, sum u_j and
+    the count over the neighbours j (G_ij not NaN). Reassociation lets LLVM add each sum in
+    SIMD lanes (another order of the same terms: rounding); the neighbour set and g come
+    exact from :func:`_direct_g`."""
+    X, Y, Z, TX, TY, TZ, U = s[0], s[1], s[2], s[3], s[4], s[5], s[6]
+    npad = G.shape[1]
+    for i in range(n):
+        xi, yi, zi = X[i], Y[i], Z[i]
+        Gi = G[i]
+        fx = fy = fz = sx = sy = sz = su = dg = 0.0
+        for j in range(npad):
+            gj = Gi[j]
+            nb = gj == gj
+            go = gj if nb else 0.0
+            w = 1.0 if nb else 0.0
+            fx += go * (xi - X[j])
+            fy += go * (yi - Y[j])
+            fz += go * (zi - Z[j])
+            sx += w * TX[j]
+            sy += w * TY[j]
+            sz += w * TZ[j]
+            su += w * U[j]
+            dg += w
+        acc[0, i, 0] = fx
+        acc[0, i, 1] = fy
+        acc[0, i, 2] = fz
+        acc[0, i, 3] = sx
+        acc[0, i, 4] = sy
+        acc[0, i, 5] = sz
+        acc[0, i, 6] = su
+        acc[0, i, 7] = dg
+
+
+@njit(cache=True, error_model="numpy")
+def _min_neighbour_d2(d2: Array, rs2: float) -> float:
+    md = np.inf
+    for k in range(d2.shape[0]):
+        dk = d2[k]
+        if dk <= rs2 and dk < md:
+            md = dk
+    return md
+
+
+@njit(cache=True, error_model="numpy")
+def _direct(
+    x: Array, p: Array, s: Array, d2: Array, g: Array, G: Array, acc: Array, want_min: bool
+) -> float:
+    """Pair sums of a small swarm over all pairs into acc[0] (the sums of :func:`_rows`,
+    direct), in four passes without a scatter: the columns of the state (:func:`_soa`), d2 of
+    every pair, g over all of them in one SIMD loop, g spread to a symmetric matrix, and per
+    agent reductions over its row. Returns the smallest neighbour d2 if want_min, else inf.
+
+    x: (n, 13) stacked state; s (8, npad), d2 and g (n (n - 1) / 2,), G (n, npad) filled
+    with NaN (npad >= n, a multiple of 8): scratch from :func:`_direct_scratch`.
+    """
+    n = x.shape[0]
+    _soa(x, s)
+    _direct_d2(s, n, d2)
+    _direct_g(d2, p, g)
+    _direct_spread(g, n, G)
+    _direct_sums(s, n, G, acc)
+    if want_min:
+        return _min_neighbour_d2(d2, p[P_RSEN] * p[P_RSEN])
+    return np.inf
+
+
+@njit(cache=True, error_model="numpy")
+def _direct_scratch(n: int) -> tuple[Array, Array, Array, Array]:
+    """Scratch of :func:`_direct` for n agents: s, d2, g, G."""
+    npad = max(8, ((n + 7) // 8) * 8)
+    m = (n * (n - 1)) // 2
+    return np.zeros((8, npad)), np.zeros(m), np.zeros(m), np.full((n, npad), np.nan)
 
 
 # --------------------------------------------------------------------------- per-agent law
@@ -621,12 +767,13 @@ def _derivative(x: Array, ctrl: Array, k: Array) -> None:
 def _orthonormalise(x: Array) -> None:
     """Gram-Schmidt on T, then N, then B = T x N, in place on the stacked state (state.py)."""
     for i in range(x.shape[0]):
-        nt = math.sqrt(x[i, 3] * x[i, 3] + x[i, 4] * x[i, 4] + x[i, 5] * x[i, 5])
-        tx, ty, tz = x[i, 3] / nt, x[i, 4] / nt, x[i, 5] / nt
+        # One division per vector, then products by the reciprocal (rounding-level).
+        it = 1.0 / math.sqrt(x[i, 3] * x[i, 3] + x[i, 4] * x[i, 4] + x[i, 5] * x[i, 5])
+        tx, ty, tz = x[i, 3] * it, x[i, 4] * it, x[i, 5] * it
         d = x[i, 6] * tx + x[i, 7] * ty + x[i, 8] * tz
         nx, ny, nz = x[i, 6] - d * tx, x[i, 7] - d * ty, x[i, 8] - d * tz
-        nn = math.sqrt(nx * nx + ny * ny + nz * nz)
-        nx, ny, nz = nx / nn, ny / nn, nz / nn
+        inn = 1.0 / math.sqrt(nx * nx + ny * ny + nz * nz)
+        nx, ny, nz = nx * inn, ny * inn, nz * inn
         x[i, 3], x[i, 4], x[i, 5] = tx, ty, tz
         x[i, 6], x[i, 7], x[i, 8] = nx, ny, nz
         x[i, 9] = ty * nz - tz * ny
@@ -702,6 +849,9 @@ def _run(
     k2 = np.empty_like(x)
     k3 = np.empty_like(x)
     k4 = np.empty_like(x)
+    x0f, xsf = x0.reshape(n * 13), xs.reshape(n * 13)
+    k1f, k2f = k1.reshape(n * 13), k2.reshape(n * 13)
+    k3f, k4f = k3.reshape(n * 13), k4.reshape(n * 13)
     ctrl = np.zeros((n, 3))
     terms = np.zeros((n, 3, 4))
     deg = np.zeros(n)
@@ -710,9 +860,11 @@ def _run(
     # Scratch for the pair passes, as long as the candidate list (grown with it).
     rowend = np.zeros(n, dtype=np.int64)
     xp = np.zeros((n, 8))
-    m_all = (n * (n - 1)) // 2 if direct else items.shape[0]
+    m_all = 0 if direct else items.shape[0]
     bj = np.zeros(m_all, dtype=np.int64)
     bd = np.zeros(m_all)
+    # Scratch of the small-swarm passes (all pairs, no scatter).
+    ds, dd2, dgb, dG = _direct_scratch(n if direct else 0)
     # Chunks of about equal numbers of candidate pairs: of all pairs (direct), else of the
     # half list, re-balanced at each rebuild. The bounds follow from the list alone, and the
     # list from the trajectory, so the grouping of the sums does not depend on the number of
@@ -742,9 +894,9 @@ def _run(
                 src = xs
                 kk = k1 if s == 1 else (k2 if s == 2 else k3)
                 h = half_dt if s < 3 else dt
-                for i in range(n):
-                    for m in range(13):
-                        xs[i, m] = x0[i, m] + h * kk[i, m]
+                kf = kk.reshape(n * 13)
+                for v in range(n * 13):  # flat views: one SIMD loop
+                    xsf[v] = x0f[v] + h * kf[v]
             if not direct and (not built or _moved_too_far(src, Rb, 0.45 * skin)):
                 Rb[:, :] = src[:, 0:3]
                 start, items = half_list(Rb, p[P_RSEN] + skin)
@@ -754,11 +906,14 @@ def _run(
                     bj = np.zeros(items.shape[0] + items.shape[0] // 4, dtype=np.int64)
                     bd = np.zeros(bj.shape[0])
                 built = True
-            _pack(src, xp)
-            if parallel:
+            if direct:
+                md = _direct(src, p, ds, dd2, dgb, dG, acc, s == 0)
+            elif parallel:
+                _pack(src, xp)
                 md = _rows_parallel(xp, p, start, items, direct, bounds, acc, mind, bj, bd,
                                     rowend)  # fmt: skip
             else:
+                _pack(src, xp)
                 md = np.inf
                 for c in range(nchunk):
                     md = min(md, _rows(xp, p, start, items, direct, bounds[c], bounds[c + 1],
@@ -791,10 +946,8 @@ def _run(
             _derivative(src, ctrl, kk)
         if step == n_steps:
             break
-        for i in range(n):
-            for m in range(13):
-                x0[i, m] = x0[i, m] + sixth_dt * (k1[i, m] + 2.0 * k2[i, m] + 2.0 * k3[i, m]
-                                                   + k4[i, m])  # fmt: skip
+        for v in range(n * 13):
+            x0f[v] = x0f[v] + sixth_dt * (k1f[v] + 2.0 * k2f[v] + 2.0 * k3f[v] + k4f[v])
         _orthonormalise(x0)
         # Waypoint rule (mission.sequencing.advance_waypoint), then the last waypoint's time.
         if wp < nwp - 1:
