@@ -1471,6 +1471,8 @@ def kernel_controls(
     Same inputs and the same :class:`Controls` (a, r, q (n,), terms (n, 4) each, pairs
     (n_pairs, 2) sorted, degree (n,)); for the guidance service's per-tick computation.
     ``neighbour_method`` is accepted for compatibility: every method gives the same pairs.
+    Without given pairs, up to DIRECT_MAX_AGENTS agents the pair sums are the simulator's
+    small-swarm pass (:func:`_direct`); otherwise over the (given or cell-list) pairs.
     ``obstacles_m``: None or (m, 3) positions, ENU m, of aircraft not under command, repelling
     only, as in compute_controls (rows with a non-finite coordinate are ignored), with their
     radii and gains (default 0 and 1).
@@ -1479,16 +1481,21 @@ def kernel_controls(
         raise ValueError(f"unknown neighbour method {neighbour_method!r}")
     p, idx = pack_params(params)
     x = np.ascontiguousarray(state.stacked(), dtype=np.float64)
-    if pairs is None:
-        pairs = pairs_cells(state.R, params.agent.sensing_range)
     n = x.shape[0]
     acc = np.zeros((1, n, _ACC))
+    direct = pairs is None and n <= DIRECT_MAX_AGENTS
+    if pairs is None:
+        pairs = pairs_cells(state.R, params.agent.sensing_range)
+    if direct:  # the simulator's small-swarm pass over all pairs
+        ds, dd2, dgb, dG = _direct_scratch(n)
+        _direct(x, p, ds, dd2, dgb, dG, acc, False)
+    else:
+        _given_pairs(x, p, np.ascontiguousarray(pairs, dtype=np.int64), acc)
     ctrl = np.zeros((n, 3))
     terms = np.zeros((n, 3, 4))
     deg = np.zeros(n)
     target = np.ascontiguousarray(target_m, dtype=np.float64)
     inf = np.ascontiguousarray(informed, dtype=np.bool_)
-    _given_pairs(x, p, np.ascontiguousarray(pairs, dtype=np.int64), acc)
     _agents(x, acc, target, inf, p, idx, gain_table(n), ctrl, terms, deg)
     if obstacles_m is not None:
         obs, orad, ogain = obstacle_set(obstacles_m, obstacle_radius_m, obstacle_gain)

@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_guidance import graph
+from swarm_guidance import graph, kernel
 from swarm_guidance.control import compute_controls
 from swarm_guidance.energy import energy
 from swarm_guidance.graph import pairs_direct
@@ -106,6 +106,55 @@ def test_large_swarm_verlet_list_and_cores_equal_reference(threads, skin_m, sche
     assert ref.min_distance_step < 25.0  # a dense swarm: the repulsive APF is active
     if skin_m is not None:
         assert got.extra["verlet_builds"] >= 3  # the list was rebuilt during the run
+
+
+def _small(n_agents: int, model: str, scheme: str) -> Scenario:
+    """A small swarm on two rings (one plane in 2D, two layers in 3D) with sensing range 60 m,
+    so that part of the pairs is out of range, and limits low enough for the saturation
+    scheme to clip."""
+    inner = n_agents // 3
+    counts = [inner, n_agents - inner]
+    alts = [0.0, 0.0] if model == "2d" else [1000.0, 1030.0]
+    wps = [[300.0, 200.0], [500.0, 400.0]] if model == "2d" else [[300.0, 200.0, 1100.0],
+                                                                   [500.0, 400.0, 1000.0]]
+    gains = {"kc1": 6.0, "kp1": 0.08, "ko1": 0.006, "kd": 12.0, "kc2": 6.0, "kp2": 0.01,
+             "ko2": 0.001, "apf_a": 2.0, "apf_c": 40.0}
+    if model == "3d":
+        gains |= {"kc3": 6.0, "kp3": 0.01, "ko3": 0.001}
+    data = {
+        "model": model, "dt": 0.002, "duration": 1.0, "log_every": 25,
+        "agent": {"sensing_range": 60.0, "max_accel": 1.0, "max_yaw_rate": 0.3,
+                  "max_pitch_rate": 0.3},
+        "gains": gains,
+        "saturation": {"scheme": scheme},
+        "mission": {"waypoints": wps},
+        "initial": {"kind": "rings", "counts": counts, "radii": [25.0, 55.0], "altitudes": alts,
+                    "phases_deg": [0.0, 13.0], "radius_jitter": 2.0,
+                    "informed": list(range(1, n_agents + 1, 3))},
+    }  # fmt: skip
+    if model == "3d":
+        data["initial"]["altitude_jitter"] = 3.0
+    return scenario_from_dict(data)
+
+
+@pytest.mark.parametrize("scheme", ["none", "post", "pre", "progressive"])
+@pytest.mark.parametrize(("n_agents", "model"), [(17, "2d"), (kernel.DIRECT_MAX_AGENTS, "3d")])
+def test_small_swarm_direct_pass_equals_reference(n_agents, model, scheme):
+    """Up to DIRECT_MAX_AGENTS agents the pair sums run on all pairs without a scatter
+    (kernel._direct): positions within 1e-9 m of the reference after 1 s, 2D and 3D, every
+    saturation scheme, with pairs both in and out of range and the limits reached."""
+    sc = _small(n_agents, model, scheme)
+    ref = simulate(sc.problem(), sc.initial, sc.dt, 1.0, sc.log_every)
+    got = simulate_fast(sc.problem(), sc.initial, sc.dt, 1.0, sc.log_every)
+    _compare(ref, got)
+    assert got.extra["verlet_builds"] == 0  # the direct path
+    pairs = n_agents * (n_agents - 1) // 2
+    assert 0 < graph.pairs_direct(sc.initial.R, 60.0).shape[0] < pairs
+    ua = sc.params.limits[0]
+    if scheme == "none":
+        assert ref.max_abs_a_step > ua  # unsaturated, the law exceeds the limit
+    else:
+        assert ref.max_abs_a_step <= ua * (1.0 + 1e-12)
 
 
 def test_large_swarm_diagnostics_equal_the_reference_functions():
@@ -256,8 +305,6 @@ def test_dense_lambda2_reused_only_for_the_same_graph(log_every):
     logged sample: every sample's λ2 is still graph.lambda2 of its own graph, on a run whose
     graph both changes and stays the same between samples (and one with fewer samples than
     kernel.DIAG_BLOCKS)."""
-    from swarm_guidance import kernel
-
     sc = load_scenario(THESIS / "3d-run2.toml")
     tr = simulate_fast(sc.problem(), sc.initial, sc.dt, 4.0, log_every)
     graphs = [pairs_direct(tr.R[k], sc.params.agent.sensing_range) for k in range(tr.t.shape[0])]
