@@ -218,6 +218,9 @@ def case_fly_processes(n: int, seconds: float, warm_s: float = 3.0, processes: i
     r.extra["real_time_cpu_in_process"] = round(here["sim_s"] / here["cpu_s"], 2)
     # lock-step on free cores: the parent's tick, then the slowest child's advance
     r.extra["real_time_lock_step_bound"] = round(sim / (there["cpu_s"] + max(kids)), 2)
+    # how many cores the children had while the parent waited on them (2 if the machine's
+    # two were free; other work on a shared machine takes its share)
+    r.extra["children_cores_used"] = round(sum(kids) / there["advance_s"], 2)
     r.extra["parent_cpu_ms_per_period"] = round(there["cpu_s"] / periods * 1e3, 2)
     r.extra["children_cpu_ms_per_period"] = [round(k / periods * 1e3, 2) for k in kids]
     for key, fl in (("", there), ("_in_process", here)):

@@ -113,6 +113,7 @@ def test_in_process_parts_name_the_option_and_children_end_with_the_loop():
         assert loop.aircraft_state().pos_enu_m.shape == (6, 3)
     finally:
         loop.close()
+    assert loop.release is not None  # flown through the children
     assert _wait_gone(pids) == []
 
 
