@@ -53,8 +53,10 @@ if TYPE_CHECKING:
     from flight_sim.sim import AircraftState, FlightSim
 
 #: Each aircraft socket's receive buffer in a child, bytes (the kernel caps it at
-#: net.core.rmem_max): in one control period a socket gets a few datagrams of under 300
-#: bytes, far below even the default, so this is a margin, not a need.
+#: net.core.rmem_max). Between two reads a socket gets what the service sends it in one tick
+#: (a few datagrams) and a service socket one datagram of at most 1 200 bytes each time its
+#: aircraft's endpoints are serviced (four a period at 20 Hz): the default buffer (212 992
+#: bytes) holds some 90 such, as in-process, so this is a margin, not a need.
 RCVBUF_BYTES = 1 << 20
 #: How long the parent waits for a child to start (imports, JSBSim models) or to advance, s.
 START_TIMEOUT_S = 120.0
