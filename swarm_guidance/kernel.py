@@ -169,13 +169,33 @@ def pack_params(params: ControllerParams) -> tuple[Array, NDArray[np.int64]]:
 # --------------------------------------------------------------------------- pair sums
 
 
+@njit(cache=True, error_model="numpy", fastmath={"contract"})
+def _g_over(g: Array, w: int, p: Array) -> None:
+    """g[k] = g(r)/r = a - b exp(-(sqrt(d2) - r0)^2 / c) in place over g[0:w] (the d2 of
+    neighbours), in one SIMD loop without a branch (:func:`swarm_guidance.kernel_math.exp_neg`,
+    its Horner steps contracted to fused multiply-adds: within 1 ulp still; 1/c as a
+    reciprocal). Contraction only here: the d2 of the neighbour test are computed without."""
+    a, b, r0 = p[P_A], p[P_B], p[P_R0]
+    inv_c = 1.0 / p[P_C]
+    for k in range(w):
+        t = math.sqrt(g[k]) - r0
+        g[k] = a - b * exp_neg((t * t) * inv_c)
+
+
+@njit(cache=True, error_model="numpy")
+def _min_of(v: Array, w: int) -> float:
+    md = np.inf
+    for k in range(w):
+        md = v[k] if v[k] < md else md
+    return md
+
+
 @njit(cache=True, error_model="numpy")
 def _rows(
     x: Array,
     p: Array,
     start: NDArray[np.int64],
     items: NDArray[np.int64],
-    direct: bool,
     i0: int,
     i1: int,
     acc: Array,
@@ -183,20 +203,21 @@ def _rows(
     bj: NDArray[np.int64],
     bd: Array,
     rowend: NDArray[np.int64],
+    want_min: bool,
 ) -> float:
-    """Pair sums of rows i0..i1-1 into acc[c] (zeroed first): for each neighbour pair (i, j),
-    F += g(r_ij)/r_ij R_ij (and -= for j), S += T_j, sum u += u_j, degree += 1.
+    """Pair sums of rows i0..i1-1 of the half list (start, items) into acc[c] (zeroed
+    first): for each neighbour pair (i, j), F += g(r_ij)/r_ij R_ij (and -= for j), S += T_j,
+    sum u += u_j, degree += 1.
 
-    x: (n, 8) packed state (:func:`_pack`: R, T, u, one 64-byte row per agent); rows are
-    all j > i (direct) or the half list (start, items), each candidate put to the exact test
-    d2 <= r_sen^2. bj, bd: scratch as long as the candidate list (all pairs if direct);
-    rowend (n,) scratch. Returns the smallest neighbour d2.
+    x: (n, 8) packed state (:func:`_pack`: R, T, u, one 64-byte row per agent); each candidate
+    is put to the exact test d2 <= r_sen^2. bj, bd: scratch as long as the candidate list;
+    rowend (n,) scratch. Returns the smallest neighbour d2 if want_min, else inf.
 
     The chunk is done in three passes so that the costly part compiles to long SIMD loops:
     the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
-    from the chunk's first candidate position on; then g(r)/r = a - b exp(-(sqrt(d2) - r0)^2
-    / c) is computed over that whole buffer, in place, without a branch
-    (:func:`swarm_guidance.kernel_math.exp_neg`); then the sums are added in list order.
+    from the chunk's first candidate position on (without a branch: every candidate is
+    written at the next free slot, which only a neighbour advances); then g over that whole
+    buffer, in place (:func:`_g_over`); then the sums are added in list order.
     """
     n = x.shape[0]
     for i in range(n):
@@ -204,35 +225,28 @@ def _rows(
             acc[c, i, m] = 0.0
     rs = p[P_RSEN]
     rs2 = rs * rs
-    a, b, cc, r0 = p[P_A], p[P_B], p[P_C], p[P_R0]
     # The chunk's slots start at its first candidate's position in the list; views from 0
-    # there, so that no index can be negative (numba then adds no wraparound check).
-    first = i0 * (n - 1) - (i0 * (i0 - 1)) // 2 if direct else start[i0]
+    # there, so that no index can be negative (numba then adds no wraparound check). A
+    # candidate's slot is never past its own position, so the writes stay in the chunk's part.
+    first = start[i0]
     js = bj[first:]
     g = bd[first:]
     w = 0
-    md = np.inf
     for i in range(i0, i1):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        q0 = i + 1 if direct else start[i]
-        q1 = n if direct else start[i + 1]
-        for q in range(q0, q1):
+        for q in range(start[i], start[i + 1]):
             # Unsigned: numba adds no negative-index wraparound to x[j, .] and acc[c, j, .].
-            j = np.uint64(q if direct else items[q])
+            j = np.uint64(items[q])
             dx = xi - x[j, 0]
             dy = yi - x[j, 1]
             dz = zi - x[j, 2]
             d2 = dx * dx + dy * dy + dz * dz
-            if d2 <= rs2:
-                js[w] = j
-                g[w] = d2
-                w += 1
-                md = d2 if d2 < md else md
+            js[w] = j
+            g[w] = d2
+            w += 1 if d2 <= rs2 else 0
         rowend[i] = w
-    inv_c = 1.0 / cc
-    for k in range(w):
-        t = math.sqrt(g[k]) - r0
-        g[k] = a - b * exp_neg((t * t) * inv_c)
+    md = _min_of(g, w) if want_min else np.inf
+    _g_over(g, w, p)
     k0 = 0
     for i in range(i0, i1):
         xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
@@ -289,19 +303,19 @@ def _rows_parallel(
     p: Array,
     start: NDArray[np.int64],
     items: NDArray[np.int64],
-    direct: bool,
     bounds: NDArray[np.int64],
     acc: Array,
     mind: Array,
     bj: NDArray[np.int64],
     bd: Array,
     rowend: NDArray[np.int64],
+    want_min: bool,
 ) -> float:
     """Pair sums on all cores: chunk c = rows bounds[c]..bounds[c+1]-1 into acc[c]."""
     nchunk = bounds.shape[0] - 1
     for c in prange(nchunk):
-        mind[c] = _rows(x, p, start, items, direct, bounds[c], bounds[c + 1], acc, c, bj, bd,
-                        rowend)  # fmt: skip
+        mind[c] = _rows(x, p, start, items, bounds[c], bounds[c + 1], acc, c, bj, bd, rowend,
+                        want_min)  # fmt: skip
     return mind.min()
 
 
@@ -865,17 +879,11 @@ def _run(
     bd = np.zeros(m_all)
     # Scratch of the small-swarm passes (all pairs, no scatter).
     ds, dd2, dgb, dG = _direct_scratch(n if direct else 0)
-    # Chunks of about equal numbers of candidate pairs: of all pairs (direct), else of the
-    # half list, re-balanced at each rebuild. The bounds follow from the list alone, and the
-    # list from the trajectory, so the grouping of the sums does not depend on the number of
-    # cores nor on how the run is cut into calls.
-    if direct or not built:
-        tri = np.zeros(n + 1, dtype=np.int64)
-        for i in range(n):  # row i of all pairs holds n - 1 - i pairs
-            tri[i + 1] = tri[i] + n - 1 - i
-        bounds = _balance(tri, nchunk)
-    else:
-        bounds = _balance(start, nchunk)
+    # Chunks of about equal numbers of candidate pairs of the half list, re-balanced at each
+    # rebuild. The bounds follow from the list alone, and the list from the trajectory, so
+    # the grouping of the sums does not depend on the number of cores nor on how the run is
+    # cut into calls.
+    bounds = _balance(start, nchunk)
     par_agents = parallel and n >= PARALLEL_AGENTS_MIN
     gains = gain_table(n)
     wp = istate[0]
@@ -910,14 +918,14 @@ def _run(
                 md = _direct(src, p, ds, dd2, dgb, dG, acc, s == 0)
             elif parallel:
                 _pack(src, xp)
-                md = _rows_parallel(xp, p, start, items, direct, bounds, acc, mind, bj, bd,
-                                    rowend)  # fmt: skip
+                md = _rows_parallel(xp, p, start, items, bounds, acc, mind, bj, bd, rowend,
+                                    s == 0)  # fmt: skip
             else:
                 _pack(src, xp)
                 md = np.inf
                 for c in range(nchunk):
-                    md = min(md, _rows(xp, p, start, items, direct, bounds[c], bounds[c + 1],
-                                       acc, c, bj, bd, rowend))  # fmt: skip
+                    md = min(md, _rows(xp, p, start, items, bounds[c], bounds[c + 1], acc, c,
+                                       bj, bd, rowend, s == 0))  # fmt: skip
             if par_agents:
                 _agents_parallel(src, acc, target, informed, p, idx, gains, ctrl, terms, deg)
             else:
