@@ -395,13 +395,18 @@ class AircraftWorkers:
                 self._answer(w, "done", ADVANCE_TIMEOUT_S)
         except (AircraftProcessError, OSError) as e:
             self.failed = True
-            # a child that died makes the others fail at their next agreement: name it
-            for w in self._workers:
-                if w.proc.poll() is not None:
-                    raise AircraftProcessError(
-                        f"{w.name} exited with status {w.proc.returncode}"
-                    ) from e
-            raise
+            # a child that died makes the others fail at their next agreement: name it (its
+            # sockets close a moment before it can be waited for)
+            deadline = time.monotonic() + 1.0
+            while True:
+                for w in self._workers:
+                    if w.proc.poll() is not None:
+                        raise AircraftProcessError(
+                            f"{w.name} exited with status {w.proc.returncode}"
+                        ) from e
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.01)
 
     def state(self) -> AircraftState:
         """Every aircraft's state, in swarm order."""

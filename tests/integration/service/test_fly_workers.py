@@ -29,7 +29,7 @@ THESIS = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
 
 
 def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
-            gcs_port: int | None = None):  # fmt: skip
+            gcs_port: int | None = None, key: bytes | None = None):  # fmt: skip
     """A short flight; aircraft 2's link is cut from 2 to 3 s. Returns the run and every
     aircraft's own state after every tick."""
     sc = load_scenario(THESIS / name)
@@ -44,7 +44,7 @@ def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
         states.append(loop.aircraft_state())
 
     opts = FlyOptions(duration_s=seconds, base_port=port, tlog=False, gcs_base_port=gcs_port,
-                      aircraft_processes=processes)  # fmt: skip
+                      signing_key=key, aircraft_processes=processes)  # fmt: skip
     return fly(sc, opts, on_tick=on_tick), states
 
 
@@ -54,12 +54,14 @@ def _same(a, b, what):
     assert np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"), what
 
 
-@pytest.mark.parametrize(("name", "processes", "gcs"),
-                         [("2d-run1.toml", 2, None), ("3d-run1.toml", 3, 23765)])  # fmt: skip
-def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs):
+@pytest.mark.parametrize(("name", "processes", "gcs", "key"),
+                         [("2d-run1.toml", 2, None, None), ("3d-run1.toml", 3, 23765, None),
+                          ("2d-run1.toml", 6, None, bytes(range(32)))])  # fmt: skip
+def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs, key):
+    """Two groups; three with ground-station links; one per aircraft, signed."""
     t0 = time.monotonic()
-    here, here_states = _flight(name, 0, 23760, gcs_port=gcs)
-    there, there_states = _flight(name, processes, 23760, gcs_port=gcs)
+    here, here_states = _flight(name, 0, 23760, gcs_port=gcs, key=key)
+    there, there_states = _flight(name, processes, 23760, gcs_port=gcs, key=key)
     assert time.monotonic() - t0 < 120.0
     assert here.ticks == there.ticks == 100
     assert len(here.trajectory.t) > 50
@@ -76,6 +78,20 @@ def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs
     # the service's own records, tick by tick, every field but its wall times
     assert differences(here.recorder.rows, there.recorder.rows) == []
     assert differences(here.recorder.rows[:3], there.recorder.rows[1:4]) != []  # it can see
+
+
+def test_the_fly_command_takes_the_option(tmp_path):
+    from swarm_guidance.cli import main
+
+    args = ["fly", str(THESIS / "2d-run1.toml"), "--duration", "3", "--base-port", "29760",
+            "--quiet", "--no-figures"]  # fmt: skip
+    assert main([*args, "--out", str(tmp_path / "in"), "--aircraft-processes", "0"]) == 0
+    assert main([*args, "--out", str(tmp_path / "out"), "--aircraft-processes", "2"]) == 0
+    for name in ("trajectory.npz", "flown.npz"):
+        a, b = np.load(tmp_path / "in" / name), np.load(tmp_path / "out" / name)
+        assert sorted(a.files) == sorted(b.files)
+        for k in a.files:
+            _same(a[k], b[k], f"{name}: {k}")
 
 
 def test_group_slices_cover_the_swarm_in_order():
