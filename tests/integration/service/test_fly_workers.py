@@ -80,6 +80,22 @@ def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs
     assert differences(here.recorder.rows[:3], there.recorder.rows[1:4]) != []  # it can see
 
 
+@pytest.mark.parametrize("start", ["circling", "tangent"])
+def test_the_aircraft_start_where_they_start_in_process(start):
+    """Each child places its rows of the swarm's start: the same state as in-process before
+    the first step (3D run 1: rings of different radii and altitudes)."""
+    sc = load_scenario(THESIS / "3d-run1.toml")
+    states = []
+    for processes in (0, 2):
+        loop = ClosedLoop(sc, FlyOptions(base_port=30760, tlog=False, start=start,
+                                         aircraft_processes=processes))  # fmt: skip
+        try:
+            states.append(loop.aircraft_state())
+        finally:
+            loop.close()
+    assert differences(states[0], states[1]) == []
+
+
 def test_the_fly_command_takes_the_option(tmp_path):
     from swarm_guidance.cli import main
 
