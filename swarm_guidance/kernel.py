@@ -71,7 +71,7 @@ from swarm_guidance import graph
 from swarm_guidance.control import Controls, obstacle_set
 from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, half_to_pairs, pairs_cells
-from swarm_guidance.kernel_math import exp_neg
+from swarm_guidance.kernel_math import add4, exp_neg
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits
@@ -266,14 +266,9 @@ def _rows(
             sy += x[j, 4]
             sz += x[j, 5]
             su += x[j, 6]
-            acc[c, j, 0] -= wx
-            acc[c, j, 1] -= wy
-            acc[c, j, 2] -= wz
-            acc[c, j, 3] += txi
-            acc[c, j, 4] += tyi
-            acc[c, j, 5] += tzi
-            acc[c, j, 6] += ui
-            acc[c, j, 7] += 1.0
+            # acc[c, j] += (-wx, -wy, -wz, T_i, u_i, 1): two 4-lane adds, the same sums.
+            add4(acc, c, j, 0, -wx, -wy, -wz, txi)  # type: ignore[call-arg]
+            add4(acc, c, j, 4, tyi, tzi, ui, 1.0)
         acc[c, i, 0] += fx
         acc[c, i, 1] += fy
         acc[c, i, 2] += fz

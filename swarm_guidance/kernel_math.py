@@ -1,4 +1,4 @@
-"""Branch-free elementary functions for the compiled kernel.
+"""Branch-free elementary functions and a vector add for the compiled kernel.
 
 The pair loop of the kernel evaluates g(r) = a - b exp(-(r - r0)^2 / c) for every neighbour pair
 (docs/design/law.md §4). A call to the C library's ``exp`` cannot be vectorised by LLVM (numba
@@ -13,6 +13,11 @@ part. exp(s) is the Taylor polynomial of degree 13, whose truncation error
 (ln 2 / 2)^14 / 14! = 4e-18 is below half an ulp; it is evaluated by Horner's rule. 2^k is
 built from its bits. Measured error: at most 1 ulp against a 40-digit reference and against
 ``numpy.exp``; tested in tests/unit/kernel/test_kernel_math.py.
+
+:func:`add4` adds four numbers to four consecutive elements of a 3-D array as one 4-lane
+load, add and store. The pair pass of the kernel scatters eight sums into a neighbour's
+64-byte accumulator row; LLVM's SLP vectoriser does not combine those scalar updates by itself.
+Each lane is the same IEEE addition as the scalar ``a[c, j, m] += v``.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ from typing import Any
 
 from llvmlite import ir
 from numba import njit, types
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 LOG2E = 1.4426950408889634
@@ -62,3 +68,40 @@ def exp_neg(e: float) -> float:
         C7 + s * (C8 + s * (C9 + s * (C10 + s * (C11 + s * (C12 + s * C13))))))))))))  # fmt: skip
     scale: float = _bits_to_float((int(kf) + 1023) << 52)  # type: ignore[call-arg]
     return 0.0 if big else poly * scale
+
+
+@intrinsic
+def add4(typingctx: Any, arr: Any, c: Any, j: Any, m0: Any, v0: Any, v1: Any, v2: Any,
+         v3: Any) -> Any:  # fmt: skip
+    """arr[c, j, m0:m0 + 4] += (v0, v1, v2, v3) as one 4-lane load, add and store.
+
+    arr: a float64 3-D array; c, j, m0 integers (not negative: no wraparound) with m0 + 4 <=
+    arr.shape[2]; v0..v3 floats. No bounds check: the caller's indices must be in range.
+    """
+    if not (isinstance(arr, types.Array) and arr.ndim == 3 and arr.dtype == types.float64):
+        return None
+    if not all(isinstance(t, types.Integer) for t in (c, j, m0)):
+        return None
+    if not all(isinstance(t, types.Float) for t in (v0, v1, v2, v3)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        aryty = signature.args[0]
+        ary = context.make_array(aryty)(context, builder, args[0])
+        inds = [context.cast(builder, v, t, types.intp)
+                for v, t in zip(args[1:4], signature.args[1:4], strict=True)]  # fmt: skip
+        ptr = cgutils.get_item_pointer2(
+            context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+            strides=cgutils.unpack_tuple(builder, ary.strides), layout=aryty.layout, inds=inds,
+            wraparound=False, boundscheck=False,
+        )  # fmt: skip
+        vty = ir.VectorType(ir.DoubleType(), 4)
+        vptr = builder.bitcast(ptr, vty.as_pointer())
+        vec = ir.Constant(vty, ir.Undefined)
+        for k, (v, t) in enumerate(zip(args[4:], signature.args[4:], strict=True)):
+            vec = builder.insert_element(vec, context.cast(builder, v, t, types.float64),
+                                         ir.Constant(ir.IntType(32), k))  # fmt: skip
+        builder.store(builder.fadd(builder.load(vptr, align=8), vec), vptr, align=8)
+        return context.get_dummy_value()
+
+    return types.void(arr, c, j, m0, v0, v1, v2, v3), codegen

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from swarm_guidance.kernel_math import E_MAX, exp_neg
+from swarm_guidance.kernel_math import E_MAX, add4, exp_neg
 
 
 @njit(cache=False, error_model="numpy")
@@ -58,3 +58,60 @@ def test_monotone_on_a_fine_grid():
     e = np.linspace(0.0, 50.0, 200_001)
     got = _exp_neg_array(e)
     assert np.all(np.diff(got) <= 0.0)
+
+
+@njit(cache=False, error_model="numpy", fastmath={"contract"})
+def _exp_neg_array_contracted(e):
+    out = np.empty_like(e)
+    for k in range(e.shape[0]):
+        out[k] = exp_neg(e[k])
+    return out
+
+
+def test_within_one_ulp_with_fused_multiply_adds():
+    """The kernel's g loops compile exp_neg with contraction (its Horner steps as fused
+    multiply-adds): still within 1 ulp of exact values and of libm."""
+    getcontext().prec = 40
+    e = np.random.default_rng(4).uniform(0.0, 80.0, 3000)
+    exact = np.array([float((-Decimal(float(v))).exp()) for v in e])
+    got = _exp_neg_array_contracted(e)
+    assert float(_ulps(got, exact).max()) <= 1.0
+    wide = np.random.default_rng(5).uniform(0.0, E_MAX, 20000)
+    assert float(_ulps(_exp_neg_array_contracted(wide), np.exp(-wide)).max()) <= 1.0
+    hand = _exp_neg_array_contracted(np.array([0.0, 709.0, np.inf, np.nan]))
+    assert hand[0] == 1.0
+    assert hand[1] == 0.0
+    assert hand[2] == 0.0
+    assert math.isnan(hand[3])
+
+
+@njit(cache=False, error_model="numpy")
+def _scatter(acc, rows, vals, vector):
+    for k in range(rows.shape[0]):
+        j = np.uint64(rows[k])
+        v = vals[k]
+        if vector:
+            add4(acc, 1, j, 0, v[0], v[1], v[2], v[3])
+            add4(acc, 1, j, 4, v[4], v[5], v[6], v[7])
+        else:
+            for m in range(8):
+                acc[1, j, m] += v[m]
+
+
+def test_add4_is_the_scalar_addition_lane_by_lane():
+    """add4 adds each lane as ``a[c, j, m] += v`` does, bit for bit (signed zeros, infinities
+    and NaN included), touching only its four elements."""
+    rng = np.random.default_rng(6)
+    rows = rng.integers(0, 9, 400)
+    vals = rng.normal(0.0, 1e3, (400, 8))
+    vals[::7, 1] = -0.0
+    vals[3, 2] = np.inf
+    vals[5, 6] = np.nan
+    start = rng.normal(0.0, 1.0, (3, 9, 8))
+    start[1, 4, 0] = -0.0
+    want = start.copy()
+    got = start.copy()
+    _scatter(want, rows, vals, False)
+    _scatter(got, rows, vals, True)
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
+    assert np.array_equal(got[[0, 2]], start[[0, 2]])  # other planes untouched
