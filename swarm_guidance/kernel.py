@@ -60,6 +60,7 @@ import functools
 import math
 import time
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Literal
 
 import numba
@@ -103,6 +104,9 @@ REPROBE_EVERY = 8
 #: and goes, and a probe costs about 1 / PROBE_FRACTION of a piece.
 REPROBE_MAX = 32
 PROBE_FRACTION = 8
+#: A small swarm's run (on one core, dense diagnostics) is cut into this many pieces; the
+#: diagnostics of each piece's logged samples run on a second thread while the loop goes on.
+DIAG_PIECES = 8
 #: Verlet skin as a fraction of the sensing range.
 SKIN_FRACTION = 0.05
 #: Steps per call into the compiled loop when a progress callback is given.
@@ -802,7 +806,7 @@ def _nearest_informed_sq(x: Array, informed: NDArray[np.bool_], w: Array) -> flo
     return best
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, nogil=True, error_model="numpy")
 def _run(
     x: Array,
     informed: NDArray[np.bool_],
@@ -1018,6 +1022,71 @@ class _CoreChooser:
             self.chunk = max(1, min(round(ADAPT_CHUNK_S / max(per, 1e-9)), self.most))
 
 
+class _DiagnosticsBeside:
+    """The dense diagnostics (:func:`_diagnostics_run`) of the samples logged so far, on one
+    worker thread while the loop (which releases the GIL) goes on; the last samples on all
+    cores when it has ended. Values as :func:`diagnostics` gives them: each run of samples
+    reuses λ2 only for a Laplacian equal to the previous sample's."""
+
+    def __init__(self, n_log: int, n: int, problem: Problem, want_lambda2: bool):
+        params = problem.params
+        gn, ag = params.gains, params.agent
+        self.p, _ = pack_params(params)
+        self.c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
+        self.wps = np.ascontiguousarray(problem.waypoints_m, dtype=np.float64)
+        self.informed = np.ascontiguousarray(problem.informed, dtype=np.bool_)
+        self.want = bool(want_lambda2)
+        self.R = np.zeros((n_log, n, 3))
+        self.T = np.zeros((n_log, n, 3))
+        self.u = np.zeros((n_log, n))
+        self.targets = np.zeros((n_log, 3))
+        self.out = np.zeros((n_log, 5))
+        self.done = 0
+        self.pool = ThreadPoolExecutor(max_workers=1)
+        self.futures: list[Future[None]] = []
+
+    def _take(self, logs_x: Array, logs_wp: NDArray[np.int64], k1: int) -> int:
+        k0 = self.done
+        self.R[k0:k1] = logs_x[k0:k1, :, 0:3]
+        self.T[k0:k1] = logs_x[k0:k1, :, 3:6]
+        self.u[k0:k1] = logs_x[k0:k1, :, 12]
+        self.targets[k0:k1] = self.wps[logs_wp[k0:k1]]
+        self.done = k1
+        return k0
+
+    def add(self, logs_x: Array, logs_wp: NDArray[np.int64], logged: int) -> None:
+        """Start the diagnostics of the samples logged since the last call (``logged`` rows
+        of the logs are final)."""
+        if logged > self.done:
+            k0 = self._take(logs_x, logs_wp, logged)
+            self.futures.append(self.pool.submit(
+                _diagnostics_run, self.R, self.T, self.u, self.targets, self.informed, self.p,
+                self.c0, self.want, self.out, k0, logged))  # fmt: skip
+
+    def finish(self, logs_x: Array, logs_wp: NDArray[np.int64]) -> Array:
+        """Wait for the worker, compute the remaining samples; returns out (K, 5): K, J_H,
+        J_F, J_T, λ2."""
+        try:
+            for f in self.futures:
+                f.result()
+        finally:
+            self.pool.shutdown()
+        n_log = self.out.shape[0]
+        if n_log > self.done:
+            k0 = self._take(logs_x, logs_wp, n_log)
+            R, T, u, tg = self.R[k0:], self.T[k0:], self.u[k0:], self.targets[k0:]
+            _diagnostics_dense(R, T, u, tg, self.informed, self.p, self.c0, self.want,
+                               self.out[k0:])  # fmt: skip
+        return self.out
+
+
+def _fill(traj: Trajectory, out: Array) -> None:
+    """traj's K_, J_H, J_F, J_T, V and λ2 from out (K, 5) (the dense diagnostics' layout)."""
+    traj.K_[:], traj.J_H[:], traj.J_F[:], traj.J_T[:] = out[:, 0:4].T
+    traj.V[:] = out[:, 0] + out[:, 1] + out[:, 2] + out[:, 3]
+    traj.lambda2[:] = out[:, 4]
+
+
 def simulate_fast(
     problem: Problem,
     initial: SwarmState,
@@ -1073,7 +1142,14 @@ def simulate_fast(
     steps = np.asarray(log_steps, dtype=np.int64)
 
     most = n_steps + 1 if progress is None else max(1, (n_steps + 1) // PROGRESS_CHUNKS)
-    cores = _CoreChooser(threads > 1 and n >= PARALLEL_MIN_AGENTS, most)
+    cores_on = threads > 1 and n >= PARALLEL_MIN_AGENTS
+    want_lambda2 = (n <= LAMBDA2_MAX_AGENTS) if lambda2 is None else bool(lambda2)
+    # On one core with another free, the dense diagnostics run beside the loop.
+    beside = None
+    if threads > 1 and not cores_on and n <= graph.DENSE_LAMBDA2_MAX and n_log > 1:
+        beside = _DiagnosticsBeside(n_log, n, problem, want_lambda2)
+        most = min(most, max(1, (n_steps + 1) // DIAG_PIECES))
+    cores = _CoreChooser(cores_on, most)
     par_steps = 0
     vstart = np.zeros(n + 1, dtype=np.int64)  # the half Verlet list, kept across pieces
     vitems = np.empty(0, dtype=np.int64)
@@ -1096,8 +1172,13 @@ def simulate_fast(
             par_steps += (s1 - s0) if par else 0
             if progress is not None:
                 progress(min(s1, n_steps), n_steps)
+            if beside is not None:
+                beside.add(logs_x, logs_wp, int(istate[1]))
             s0 = s1
+        out = None if beside is None else beside.finish(logs_x, logs_wp)
     finally:
+        if beside is not None:
+            beside.pool.shutdown()
         numba.set_num_threads(prev)
 
     traj_t = steps.astype(np.float64) * float(dt)
@@ -1135,7 +1216,10 @@ def simulate_fast(
     traj.extra["parallel_step_fraction"] = par_steps / (n_steps + 1)
     traj.extra["verlet_builds"] = int(istate[2])  # 0: all pairs checked directly
     del logs_x, logs_c, logs_t
-    diagnostics(traj, problem, lambda2=(n <= LAMBDA2_MAX_AGENTS) if lambda2 is None else lambda2)
+    if out is not None:
+        _fill(traj, out)
+    else:
+        diagnostics(traj, problem, lambda2=want_lambda2)
     return traj
 
 
@@ -1192,70 +1276,80 @@ def _energy_pairs(
     out[2] = jf
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _diagnostics_run(
+    R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
+    c0: float, want_lambda2: bool, out: Array, k0: int, k1: int,
+) -> None:  # fmt: skip
+    """K, J_H, J_F, J_T and λ2 of the logged samples k0..k1-1, in order, into out[k0:k1].
+
+    R, T (K, n, 3); u (K, n); targets (K, 3); out (K, 5). λ2 from a dense Laplacian, for
+    small swarms only (O(n^2) memory). λ2 depends on the graph alone, which changes at few of
+    the logged samples: a sample whose Laplacian equals the previous one's (in this run of
+    samples) takes its λ2 (the same matrix, the same eigen-solve, the same value) instead of
+    solving again. Releases the GIL (the simulator runs it beside its loop).
+    """
+    n = u.shape[1]
+    rs = p[P_RSEN]
+    rs2 = rs * rs
+    m = n if want_lambda2 else 1
+    L = np.zeros((m, m))
+    Lp = np.zeros((m, m))
+    lam = np.nan
+    have = False
+    for k in range(k0, k1):
+        _node_parts(R[k], T[k], u[k], targets[k], informed, out[k])
+        if want_lambda2:
+            L[:, :] = 0.0
+        jf = 0.0
+        for i in range(n):
+            for j in range(i + 1, n):
+                dx = R[k, i, 0] - R[k, j, 0]
+                dy = R[k, i, 1] - R[k, j, 1]
+                dz = R[k, i, 2] - R[k, j, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 <= rs2:
+                    jf += _pair_energy(math.sqrt(d2), p, c0)
+                    if want_lambda2:
+                        L[i, j] = -1.0
+                        L[j, i] = -1.0
+                        L[i, i] += 1.0
+                        L[j, j] += 1.0
+        out[k, 2] = jf
+        if want_lambda2 and n >= 2:
+            same = have
+            if same:
+                for i in range(n):
+                    for j in range(n):
+                        if L[i, j] != Lp[i, j]:
+                            same = False
+                            break
+                    if not same:
+                        break
+            if not same:
+                w = np.linalg.eigvalsh(L)
+                lam = max(w[1], 0.0)
+                Lp[:, :] = L
+                have = True
+            out[k, 4] = lam
+        elif n < 2:
+            out[k, 4] = 0.0
+        else:
+            out[k, 4] = np.nan
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _diagnostics_dense(
     R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
     c0: float, want_lambda2: bool, out: Array,
 ) -> None:  # fmt: skip
-    """K, J_H, J_F, J_T and λ2 of every logged sample, the samples spread over the cores.
-
-    R, T (K, n, 3); u (K, n); targets (K, 3); out (K, 5). λ2 from a dense Laplacian, for
-    small swarms only (O(n^2) memory per sample). λ2 depends on the graph alone, which
-    changes at few of the logged samples: the samples are cut into DIAG_BLOCKS runs, each
-    done in order, and a sample whose Laplacian equals the previous one's takes its λ2
-    (the same matrix, the same eigen-solve, the same value) instead of solving again.
-    """
-    n_log, n = u.shape
-    rs = p[P_RSEN]
-    rs2 = rs * rs
+    """:func:`_diagnostics_run` over every logged sample, cut into DIAG_BLOCKS runs of
+    samples spread over the cores."""
+    n_log = u.shape[0]
     nb = min(DIAG_BLOCKS, n_log)
     for blk in prange(nb):
-        k0 = blk * n_log // nb
-        k1 = (blk + 1) * n_log // nb
-        m = n if want_lambda2 else 1
-        L = np.zeros((m, m))
-        Lp = np.zeros((m, m))
-        lam = np.nan
-        have = False
-        for k in range(k0, k1):
-            _node_parts(R[k], T[k], u[k], targets[k], informed, out[k])
-            if want_lambda2:
-                L[:, :] = 0.0
-            jf = 0.0
-            for i in range(n):
-                for j in range(i + 1, n):
-                    dx = R[k, i, 0] - R[k, j, 0]
-                    dy = R[k, i, 1] - R[k, j, 1]
-                    dz = R[k, i, 2] - R[k, j, 2]
-                    d2 = dx * dx + dy * dy + dz * dz
-                    if d2 <= rs2:
-                        jf += _pair_energy(math.sqrt(d2), p, c0)
-                        if want_lambda2:
-                            L[i, j] = -1.0
-                            L[j, i] = -1.0
-                            L[i, i] += 1.0
-                            L[j, j] += 1.0
-            out[k, 2] = jf
-            if want_lambda2 and n >= 2:
-                same = have
-                if same:
-                    for i in range(n):
-                        for j in range(n):
-                            if L[i, j] != Lp[i, j]:
-                                same = False
-                                break
-                        if not same:
-                            break
-                if not same:
-                    w = np.linalg.eigvalsh(L)
-                    lam = max(w[1], 0.0)
-                    Lp[:, :] = L
-                    have = True
-                out[k, 4] = lam
-            elif n < 2:
-                out[k, 4] = 0.0
-            else:
-                out[k, 4] = np.nan
+        _diagnostics_run(R, T, u, targets, informed, p, c0, want_lambda2, out,
+                         blk * n_log // nb, (blk + 1) * n_log // nb)  # fmt: skip
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -1291,9 +1385,7 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
         out = np.zeros((traj.t.shape[0], 5))
         _diagnostics_dense(traj.R, traj.T, traj.u, targets, problem.informed, p, c0,
                            bool(lambda2), out)  # fmt: skip
-        traj.K_[:], traj.J_H[:], traj.J_F[:], traj.J_T[:] = out[:, 0:4].T
-        traj.V[:] = out[:, 0] + out[:, 1] + out[:, 2] + out[:, 3]
-        traj.lambda2[:] = out[:, 4]
+        _fill(traj, out)
         return
     p, _ = pack_params(params)
     gn, ag = params.gains, params.agent

@@ -316,3 +316,14 @@ def test_dense_lambda2_reused_only_for_the_same_graph(log_every):
         assert tr.t.shape[0] < kernel.DIAG_BLOCKS
     for k, pairs in enumerate(graphs):
         assert tr.lambda2[k] == pytest.approx(graph.lambda2(sc.n_agents, pairs), rel=1e-10)
+
+
+def test_small_swarm_diagnostics_beside_the_loop_equal_those_after_it():
+    """With a second core a small swarm's λ2 and V are computed beside the loop, piece by
+    piece (kernel.DIAG_PIECES); on one core after it. The same values, bit for bit."""
+    sc = load_scenario(THESIS / "3d-run2.toml")
+    one = simulate_fast(sc.problem(), sc.initial, sc.dt, 0.6, 5, threads=1)
+    two = simulate_fast(sc.problem(), sc.initial, sc.dt, 0.6, 5, threads=2)
+    assert one.t.shape[0] > 2 * kernel.DIAG_PIECES
+    for k in ("R", "u", "lambda2", "V", "K_", "J_H", "J_F", "J_T"):
+        np.testing.assert_array_equal(getattr(one, k), getattr(two, k))
