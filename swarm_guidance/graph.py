@@ -8,8 +8,10 @@ within a slightly inflated radius, and the exact test decides.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import warnings
+from collections.abc import Iterator
 
 import numpy as np
 import scipy.linalg
@@ -18,6 +20,7 @@ import scipy.sparse.csgraph
 import scipy.sparse.linalg
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
+from threadpoolctl import ThreadpoolController
 
 Pairs = NDArray[np.intp]  # (n_pairs, 2), i < j, sorted lexicographically
 Edges = NDArray[np.intp]  # (n_edges, 2), (i, j): j is a neighbour of i; sorted lexicographically
@@ -26,6 +29,24 @@ Edges = NDArray[np.intp]  # (n_edges, 2), (i, j): j is a neighbour of i; sorted 
 DIRECT_MAX_AGENTS = 64
 #: Above this many agents λ2 is computed with a sparse eigensolver.
 DENSE_LAMBDA2_MAX = 400
+
+
+@functools.lru_cache(maxsize=1)
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+@contextlib.contextmanager
+def one_blas_thread() -> Iterator[None]:
+    """Run the block with the BLAS / LAPACK libraries on one thread each (threadpoolctl).
+
+    The eigen-solves of λ2 are of matrices of at most DENSE_LAMBDA2_MAX rows. OpenBLAS splits
+    such a solve over all cores, and on a machine whose other core is busy (the aircraft of a
+    flown run, other work) its threads wait for each other: a 250-vehicle solve that takes
+    1.5 ms on one thread took 30-120 ms on two. Nothing else in the process changes.
+    """
+    with _blas().limit(limits=1, user_api="blas"):
+        yield
 
 
 def _within(R: NDArray[np.float64], i: NDArray[np.intp], j: NDArray[np.intp], r_sen: float):
@@ -201,7 +222,11 @@ def lambda2(n_agents: int, pairs: Pairs, warm: Lambda2Warm | None = None) -> flo
     if n_agents < 2:
         return 0.0
     if n_agents <= DENSE_LAMBDA2_MAX:
-        w = scipy.linalg.eigvalsh(laplacian(n_agents, pairs), subset_by_index=[1, 1])
+        L = laplacian(n_agents, pairs)
+        # OpenBLAS may split a larger solve over the cores: slower for these sizes (above)
+        ctx = one_blas_thread() if n_agents > DIRECT_MAX_AGENTS else contextlib.nullcontext()
+        with ctx:
+            w = scipy.linalg.eigvalsh(L, subset_by_index=[1, 1])
         return float(max(w[0], 0.0))
     L, deg = _sparse_laplacian(n_agents, pairs)
     n_comp, _ = scipy.sparse.csgraph.connected_components(L, directed=False)

@@ -103,3 +103,21 @@ def test_sparse_lambda2_of_a_disconnected_graph_is_exactly_zero():
     a = _geometric_pairs(n // 2, 100.0, 40.0, 4)
     pairs = np.concatenate([a, a + n // 2])  # two copies, no edge between them
     assert graph.lambda2(n, pairs) == 0.0
+
+
+def test_one_blas_thread_limits_blas_inside_the_block_only():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
+
+    before = blas_threads()
+    assert before  # numpy and scipy load an OpenBLAS
+    with graph.one_blas_thread():
+        assert blas_threads() == [1] * len(before)
+        # a 250-vehicle λ2 inside gives the dense value of a ring of 250 (2 - 2 cos(2 pi / n))
+        n = 250
+        pairs = np.array([[k, k + 1] for k in range(n - 1)] + [[0, n - 1]])
+        lam = graph.lambda2(n, pairs)
+    assert lam == pytest.approx(2.0 - 2.0 * math.cos(2.0 * math.pi / n), rel=1e-9)
+    assert blas_threads() == before
