@@ -1,8 +1,9 @@
 """`python -m bench` (`make bench`): the issue-6 benchmark suite; writes bench/RESULTS.md.
 
 Options: ``--quick`` runs every case on short durations (a smoke test, not the targets);
-``--only NAME[,NAME]`` picks cases (thesis, 1000, 10000, service, view, fly); ``--out PATH`` the
-report. The fly cases use UDP on loopback (free ports are looked for).
+``--only NAME[,NAME]`` picks cases (thesis, 1000, 10000, service, view, fly: flown runs and a
+flown sweep); ``--out PATH`` the report. The fly cases use UDP on loopback (free ports are
+looked for).
 """
 
 from __future__ import annotations
@@ -144,6 +145,10 @@ def main(argv: list[str] | None = None) -> int:
         done(case_fly_processes(45, seconds=4.0 if q else 20.0, warm_s=2.0 if q else 3.0))
         done(case_fly_processes(250, seconds=1.0 if q else 5.0, warm_s=1.0 if q else 2.0,
                                 rounds=1 if q else 2))  # fmt: skip
+        from bench.sweep_fly import case_sweep_fly
+
+        # a flown sweep on one worker holding two runs at once against one at a time
+        done(case_sweep_fly(seconds=8.0 if q else 20.0, repeats=1 if q else 2))
     total = time.perf_counter() - t_start
     out = Path(args.out)
     out.write_text(_report(results, warm, total, q), encoding="utf-8")
