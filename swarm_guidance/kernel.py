@@ -72,7 +72,7 @@ from swarm_guidance import graph
 from swarm_guidance.control import Controls, obstacle_set
 from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, half_to_pairs, pairs_cells
-from swarm_guidance.kernel_math import add4, exp_neg
+from swarm_guidance.kernel_math import _bits_to_float, add4, exp_neg
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits
@@ -119,6 +119,8 @@ PROGRESS_CHUNKS = 200
 _SCHEME_CODE = {"none": 0, "post": 1, "pre": 2, "progressive": 3}
 # Layout of the accumulators per agent: F (3), S = sum T_j (3), sum u_j, degree.
 _ACC = 8
+# The bits of +inf as an int64.
+_INF_BITS = int(np.array(np.inf).view(np.int64))
 
 
 def check_supported(params: ControllerParams) -> None:
@@ -188,10 +190,15 @@ def _g_over(g: Array, w: int, p: Array) -> None:
 
 @njit(cache=True, error_model="numpy")
 def _min_of(v: Array, w: int) -> float:
-    md = np.inf
+    """The smallest of v[0:w] (>= 0, not NaN: squared distances of neighbours), inf if w = 0.
+
+    Such doubles are ordered as their bit patterns read as integers, and an integer minimum
+    compiles to SIMD code (a floating-point one does not without fast-math)."""
+    bits = v.view(np.int64)
+    m = _INF_BITS
     for k in range(w):
-        md = v[k] if v[k] < md else md
-    return md
+        m = min(m, bits[k])
+    return _bits_to_float(m)  # type: ignore[call-arg]
 
 
 @njit(cache=True, error_model="numpy")

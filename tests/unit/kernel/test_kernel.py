@@ -327,3 +327,14 @@ def test_small_swarm_diagnostics_beside_the_loop_equal_those_after_it():
     assert one.t.shape[0] > 2 * kernel.DIAG_PIECES
     for k in ("R", "u", "lambda2", "V", "K_", "J_H", "J_F", "J_T"):
         np.testing.assert_array_equal(getattr(one, k), getattr(two, k))
+
+
+def test_smallest_neighbour_distance_by_integer_minimum():
+    """kernel._min_of (the pair pass's smallest d2) compares bit patterns as integers: the
+    float minimum for squared distances (zero included), inf for an empty buffer."""
+    rng = np.random.default_rng(8)
+    v = rng.uniform(0.0, 3600.0, 1000)
+    v[[17, 400]] = [0.0, 5e-324]
+    assert kernel._min_of(v, 0) == np.inf
+    for w in (1, 3, 17, 18, 401, 1000):
+        assert kernel._min_of(v, w) == float(v[:w].min())
