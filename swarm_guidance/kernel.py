@@ -463,12 +463,12 @@ def _direct_sums(s: Array, n: int, G: Array, acc: Array) -> None:
 
 @njit(cache=True, error_model="numpy")
 def _min_neighbour_d2(d2: Array, rs2: float) -> float:
-    md = np.inf
+    """The smallest d2 <= rs2 in d2 (inf if none), as an integer minimum (:func:`_min_of`)."""
+    bits = d2.view(np.int64)
+    m = _INF_BITS
     for k in range(d2.shape[0]):
-        dk = d2[k]
-        if dk <= rs2 and dk < md:
-            md = dk
-    return md
+        m = min(m, bits[k] if d2[k] <= rs2 else _INF_BITS)
+    return _bits_to_float(m)  # type: ignore[call-arg]
 
 
 @njit(cache=True, error_model="numpy")

@@ -338,3 +338,9 @@ def test_smallest_neighbour_distance_by_integer_minimum():
     assert kernel._min_of(v, 0) == np.inf
     for w in (1, 3, 17, 18, 401, 1000):
         assert kernel._min_of(v, w) == float(v[:w].min())
+    d2 = rng.uniform(0.0, 5000.0, 990)
+    d2[::9] = np.nan
+    for rs2 in (0.0, 100.0, 3600.0, 1e9):
+        inside = d2[d2 <= rs2]
+        want = float(inside.min()) if inside.size else np.inf
+        assert kernel._min_neighbour_d2(d2, rs2) == want
