@@ -82,32 +82,39 @@ def _scan_half(
     items: NDArray[np.int64],
     fill: bool,
 ) -> None:
-    """Count (fill=False, into start[i + 1]) or write (fill=True) the candidates j > i of row i."""
+    """Count (fill=False, into start[i + 1]) or write (fill=True) the candidates j > i of
+    every row i.
+
+    Agents are taken as j in increasing order, and each j is appended to the rows of its
+    candidates i < j: every row then receives its items in increasing order, with no sort.
+    The test is that of row i, ``(R_i - R_j)^2 <= radius^2``, computed as written.
+    """
     n = R.shape[0]
     r2 = radius * radius
-    for i in range(n):
-        pos = start[i] if fill else 0
-        cx, cy, cz = cell[i, 0], cell[i, 1], cell[i, 2]
-        xi, yi, zi = R[i, 0], R[i, 1], R[i, 2]
+    # fill: the next free slot of each row (start[i] on entry, left at start[i + 1]).
+    pos = start[:n].copy()
+    for j in range(n):
+        cx, cy, cz = cell[j, 0], cell[j, 1], cell[j, 2]
+        xj, yj, zj = R[j, 0], R[j, 1], R[j, 2]
         for dz in range(-1, 2):
             for dy in range(-1, 2):
                 k_lo = ((cz + dz) * ny + (cy + dy)) * nx + (cx - 1)
                 k_hi = k_lo + 2
                 p = np.searchsorted(skeys, k_lo)
                 while p < n and skeys[p] <= k_hi:
-                    j = order[p]
+                    i = order[p]
                     p += 1
-                    if j <= i:
+                    if i >= j:
                         continue
-                    dx = xi - R[j, 0]
-                    dyy = yi - R[j, 1]
-                    dzz = zi - R[j, 2]
+                    dx = R[i, 0] - xj
+                    dyy = R[i, 1] - yj
+                    dzz = R[i, 2] - zj
                     if dx * dx + dyy * dyy + dzz * dzz <= r2:
                         if fill:
-                            items[pos] = j
-                        pos += 1
-        if not fill:
-            start[i + 1] = pos
+                            items[pos[i]] = j
+                            pos[i] += 1
+                        else:
+                            start[i + 1] += 1
 
 
 @njit(cache=True)
@@ -128,8 +135,6 @@ def half_list(R: NDArray[np.float64], radius: float) -> tuple[NDArray[np.int64],
         start[i + 1] += start[i]
     items = np.empty(start[n], dtype=np.int64)
     _scan_half(R, radius, cell, order, skeys, nx, ny, start, items, True)
-    for i in range(n):
-        items[start[i] : start[i + 1]].sort()
     return start, items
 
 
