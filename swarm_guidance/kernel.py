@@ -17,39 +17,50 @@ per step:
   of :func:`mission.sequencing.advance_waypoint` after each step, per-step extremes, and logging
   every ``log_every`` steps into preallocated arrays.
 
+Up to DIRECT_MAX_AGENTS agents the pair sums (:func:`_direct`) take all pairs, in passes
+that each compile to SIMD code and leave no scatter: the state's columns side by side
+(structure of arrays), d2 of every pair i < j row after row, g over that whole list in one
+loop (NaN for pairs out of range), g spread to a symmetric (n, n) matrix, and for each agent
+pure reductions over its row (F, sum T_j, sum u_j, degree), added under reassociation. About
+half the cost of the earlier buffered pass for 45 agents (4.0 against 7.5 µs per RK4 stage
+at t = 100 s of 3D run 2); :func:`kernel_controls` runs the same pass for small swarms.
+
 From DIRECT_MAX_AGENTS agents the half list is cut into CHUNKS row ranges of about equal
 numbers of candidate pairs (re-balanced when the list is rebuilt), each with its own
 accumulators, added in a fixed order afterwards, so the sums are grouped the same way whether
 the chunks run one after the other or on all cores (numba ``prange``): the result does not
-depend on the number of cores. The loop runs in pieces of about ADAPT_CHUNK_S and
-measures itself, using all cores only while that is faster (on a machine shared with other
-work, starting threads at every RK4 stage can cost more than it gains). Small swarms run on one
-core: per stage the work is a few microseconds, less than the cost of starting threads.
+depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate
+without a branch (each written at the next free slot, which only a neighbour advances), g over
+the buffered neighbours in one SIMD loop, then the sums in list order, the neighbour's eight
+accumulators updated by two 4-lane adds (:func:`swarm_guidance.kernel_math.add4`, the same
+additions). The loop runs in pieces of about ADAPT_CHUNK_S and measures itself, using all
+cores only while that is faster (on a machine shared with other work, starting threads at
+every RK4 stage can cost more than it gains). Small swarms run on one core: per stage the work
+is a few microseconds, less than the cost of starting threads.
 
 The per-agent law (:func:`_agent_range`) computes the twelve terms in a loop without branches
 (the target term under a select, the gain function's factor worked out as
 :func:`gain_table` does), which compiles to SIMD code, and applies the saturation scheme in a
-loop of its own: about a quarter of the earlier per-agent cost (45 agents: 0.7 against 2.8 µs
-per RK4 stage). The pair sums of a small swarm stay the buffered three passes of
-:func:`_rows`; a structure-of-arrays variant that puts every pair through g (no compaction)
-measured no faster over the thesis run, where a third of the pairs are out of range for much
-of it (docs/speed.md, "The kinematic kernel").
+loop of its own (45 agents: 0.7 µs per RK4 stage).
 
-The arithmetic follows the reference's: the neighbour test bit for bit; g(r)/r in the same
-order of operations, with the exponential of :mod:`swarm_guidance.kernel_math` (within 1 ulp
-of numpy's, and vectorised: the pair loop buffers each row's neighbours and evaluates g over
-the buffer in SIMD code); the same RK4 and Gram-Schmidt formulas. Sums are added in another
-order, so results differ from the reference by rounding (about 1e-14 m after one second on
-the thesis scenarios).
+The arithmetic follows the reference's: the neighbour test bit for bit (d2 is never computed
+under fast-math flags); g(r)/r = a - b exp(-(sqrt(d2) - r0)^2 / c) with 1/c as a reciprocal
+and the exponential of :mod:`swarm_guidance.kernel_math` (within 1 ulp of numpy's, also with
+its Horner steps contracted to fused multiply-adds, as the g loops compile it); the same RK4
+and Gram-Schmidt formulas (the normalisations by one reciprocal each). Sums are added in
+another order, so results differ from the reference by rounding (about 1e-14 m after one
+second on the thesis scenarios).
 
-λ2 and V are not needed by the dynamics: they are computed after the loop from the logged
-samples (:func:`diagnostics`): compiled, over the cores, with the formulas of
-:func:`swarm_guidance.energy.energy` (equal to rounding), and λ2 as
-:func:`swarm_guidance.graph.lambda2` computes it (dense up to graph.DENSE_LAMBDA2_MAX agents,
-compiled; sparse above, by that function itself). λ2 depends on the graph alone, which
-changes at few logged samples: the dense diagnostics go through the samples in order, in
-DIAG_BLOCKS runs over the cores, and reuse the previous sample's λ2 where the Laplacian is
-the same (the same matrix gives the same value). λ2 is skipped (NaN) above
+λ2 and V are not needed by the dynamics: they are computed from the logged samples,
+compiled, with the formulas of :func:`swarm_guidance.energy.energy` (equal to rounding), and
+λ2 as :func:`swarm_guidance.graph.lambda2` computes it (dense up to graph.DENSE_LAMBDA2_MAX
+agents, compiled; sparse above, by that function itself, after the loop: :func:`diagnostics`).
+λ2 depends on the graph alone, which changes at few logged samples: the dense diagnostics go
+through runs of samples in order and reuse the previous sample's λ2 where the Laplacian is
+the same (the same matrix gives the same value). A small swarm's run, on one core, is cut into
+DIAG_PIECES pieces and each piece's samples are diagnosed on a worker thread beside the loop
+(which releases the GIL), the last piece's on all cores after it; otherwise they are diagnosed
+after the loop in DIAG_BLOCKS runs over the cores. λ2 is skipped (NaN) above
 :data:`LAMBDA2_MAX_AGENTS` agents unless asked for, as each sample then costs a sparse
 eigen-solve.
 """
