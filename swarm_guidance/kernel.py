@@ -840,8 +840,8 @@ def _run(
     istate: NDArray[np.int64],
     fstate: Array,
     wp_times: Array,
-    logs_x: Array,
-    logs_c: Array,
+    logs_f: Array,
+    logs_s: Array,
     logs_t: Array,
     logs_wp: NDArray[np.int64],
     direct: bool,
@@ -863,8 +863,9 @@ def _run(
     gains (m = 0: none), placed at each stage's time as the reference simulator places them.
 
     x: (n, 13) stacked state at step0, updated in place. istate = (waypoint index, next log row,
-    half-list builds so far); fstate = (min d2, max |a|, max |r|, max |q|) so far. logs_x (K, n,
-    13), logs_c (K, n, 3) controls, logs_t (K, n, 3, 4) terms, logs_wp (K,). direct: all pairs,
+    half-list builds so far); fstate = (min d2, max |a|, max |r|, max |q|) so far. logs_f (4, K,
+    n, 3) R, T, N, B; logs_s (4, K, n) u, a, r, q; logs_t (3, K, n, 4) the terms of a, r, q;
+    logs_wp (K,) (each plane a trajectory's array as it is). direct: all pairs,
     else a half Verlet list with the given skin (m), its rows split into ``nchunk`` chunks of
     balanced work with their own accumulators; parallel: the chunks on all cores (and the
     per-agent loop too from PARALLEL_AGENTS_MIN agents), else one after the other. The sums are
@@ -960,9 +961,14 @@ def _run(
                     fstate[2] = max(fstate[2], abs(ctrl[i, 1]))
                     fstate[3] = max(fstate[3], abs(ctrl[i, 2]))
                 if li < log_steps.shape[0] and step == log_steps[li]:
-                    logs_x[li] = x0
-                    logs_c[li] = ctrl
-                    logs_t[li] = terms
+                    for i in range(n):
+                        for m in range(3):
+                            for f in range(4):
+                                logs_f[f, li, i, m] = x0[i, 3 * f + m]
+                            for t in range(4):
+                                logs_t[m, li, i, t] = terms[i, m, t]
+                            logs_s[1 + m, li, i] = ctrl[i, m]
+                        logs_s[0, li, i] = x0[i, 12]
                     logs_wp[li] = wp
                     li += 1
                 if step == n_steps:
@@ -1046,7 +1052,7 @@ class _DiagnosticsBeside:
     cores when it has ended. Values as :func:`diagnostics` gives them: each run of samples
     reuses λ2 only for a Laplacian equal to the previous sample's."""
 
-    def __init__(self, n_log: int, n: int, problem: Problem, want_lambda2: bool):
+    def __init__(self, R: Array, T: Array, u: Array, problem: Problem, want_lambda2: bool):
         params = problem.params
         gn, ag = params.gains, params.agent
         self.p, _ = pack_params(params)
@@ -1054,34 +1060,30 @@ class _DiagnosticsBeside:
         self.wps = np.ascontiguousarray(problem.waypoints_m, dtype=np.float64)
         self.informed = np.ascontiguousarray(problem.informed, dtype=np.bool_)
         self.want = bool(want_lambda2)
-        self.R = np.zeros((n_log, n, 3))
-        self.T = np.zeros((n_log, n, 3))
-        self.u = np.zeros((n_log, n))
+        self.R, self.T, self.u = R, T, u  # the logs, rows final once logged
+        n_log = u.shape[0]
         self.targets = np.zeros((n_log, 3))
         self.out = np.zeros((n_log, 5))
         self.done = 0
         self.pool = ThreadPoolExecutor(max_workers=1)
         self.futures: list[Future[None]] = []
 
-    def _take(self, logs_x: Array, logs_wp: NDArray[np.int64], k1: int) -> int:
+    def _take(self, logs_wp: NDArray[np.int64], k1: int) -> int:
         k0 = self.done
-        self.R[k0:k1] = logs_x[k0:k1, :, 0:3]
-        self.T[k0:k1] = logs_x[k0:k1, :, 3:6]
-        self.u[k0:k1] = logs_x[k0:k1, :, 12]
         self.targets[k0:k1] = self.wps[logs_wp[k0:k1]]
         self.done = k1
         return k0
 
-    def add(self, logs_x: Array, logs_wp: NDArray[np.int64], logged: int) -> None:
+    def add(self, logs_wp: NDArray[np.int64], logged: int) -> None:
         """Start the diagnostics of the samples logged since the last call (``logged`` rows
         of the logs are final)."""
         if logged > self.done:
-            k0 = self._take(logs_x, logs_wp, logged)
+            k0 = self._take(logs_wp, logged)
             self.futures.append(self.pool.submit(
                 _diagnostics_run, self.R, self.T, self.u, self.targets, self.informed, self.p,
                 self.c0, self.want, self.out, k0, logged))  # fmt: skip
 
-    def finish(self, logs_x: Array, logs_wp: NDArray[np.int64]) -> Array:
+    def finish(self, logs_wp: NDArray[np.int64]) -> Array:
         """Wait for the worker, compute the remaining samples; returns out (K, 5): K, J_H,
         J_F, J_T, λ2."""
         try:
@@ -1091,7 +1093,7 @@ class _DiagnosticsBeside:
             self.pool.shutdown()
         n_log = self.out.shape[0]
         if n_log > self.done:
-            k0 = self._take(logs_x, logs_wp, n_log)
+            k0 = self._take(logs_wp, n_log)
             R, T, u, tg = self.R[k0:], self.T[k0:], self.u[k0:], self.targets[k0:]
             _diagnostics_dense(R, T, u, tg, self.informed, self.p, self.c0, self.want,
                                self.out[k0:])  # fmt: skip
@@ -1150,9 +1152,10 @@ def simulate_fast(
         raise ValueError(f"skin_m must be > 0, got {skin}")
 
     x = np.ascontiguousarray(initial.stacked(), dtype=np.float64).copy()
-    logs_x = np.zeros((n_log, n, 13))
-    logs_c = np.zeros((n_log, n, 3))
-    logs_t = np.zeros((n_log, n, 3, 4))
+    # The logs as the trajectory's arrays: each plane is one of them, C-contiguous.
+    logs_f = np.zeros((4, n_log, n, 3))
+    logs_s = np.zeros((4, n_log, n))
+    logs_t = np.zeros((3, n_log, n, 4))
     logs_wp = np.zeros(n_log, dtype=np.int64)
     istate = np.zeros(3, dtype=np.int64)
     fstate = np.array([np.inf, 0.0, 0.0, 0.0])
@@ -1165,7 +1168,7 @@ def simulate_fast(
     # On one core with another free, the dense diagnostics run beside the loop.
     beside = None
     if threads > 1 and not cores_on and n <= graph.DENSE_LAMBDA2_MAX and n_log > 1:
-        beside = _DiagnosticsBeside(n_log, n, problem, want_lambda2)
+        beside = _DiagnosticsBeside(logs_f[0], logs_f[1], logs_s[0], problem, want_lambda2)
         most = min(most, max(1, (n_steps + 1) // DIAG_PIECES))
     cores = _CoreChooser(cores_on, most)
     par_steps = 0
@@ -1183,7 +1186,7 @@ def simulate_fast(
             t0 = time.perf_counter()
             vstart, vitems, built = _run(
                 x, informed, wps, float(problem.switch_radius_m), p, idx, float(dt), n_steps,
-                s0, s1, steps, istate, fstate, wp_times, logs_x, logs_c, logs_t, logs_wp,
+                s0, s1, steps, istate, fstate, wp_times, logs_f, logs_s, logs_t, logs_wp,
                 direct, nchunk, par, skin, vstart, vitems, Rb, built, obs0, obsv, orad, ogain,
             )  # fmt: skip
             cores.record(par, s1 - s0, time.perf_counter() - t0, probe)
@@ -1191,9 +1194,9 @@ def simulate_fast(
             if progress is not None:
                 progress(min(s1, n_steps), n_steps)
             if beside is not None:
-                beside.add(logs_x, logs_wp, int(istate[1]))
+                beside.add(logs_wp, int(istate[1]))
             s0 = s1
-        out = None if beside is None else beside.finish(logs_x, logs_wp)
+        out = None if beside is None else beside.finish(logs_wp)
     finally:
         if beside is not None:
             beside.pool.shutdown()
@@ -1202,17 +1205,17 @@ def simulate_fast(
     traj_t = steps.astype(np.float64) * float(dt)
     traj = Trajectory(
         t=traj_t,
-        R=logs_x[:, :, 0:3].copy(),
-        T=logs_x[:, :, 3:6].copy(),
-        N=logs_x[:, :, 6:9].copy(),
-        B=logs_x[:, :, 9:12].copy(),
-        u=logs_x[:, :, 12].copy(),
-        a=logs_c[:, :, 0].copy(),
-        r=logs_c[:, :, 1].copy(),
-        q=logs_c[:, :, 2].copy(),
-        terms_a=logs_t[:, :, 0, :].copy(),
-        terms_r=logs_t[:, :, 1, :].copy(),
-        terms_q=logs_t[:, :, 2, :].copy(),
+        R=logs_f[0],
+        T=logs_f[1],
+        N=logs_f[2],
+        B=logs_f[3],
+        u=logs_s[0],
+        a=logs_s[1],
+        r=logs_s[2],
+        q=logs_s[3],
+        terms_a=logs_t[0],
+        terms_r=logs_t[1],
+        terms_q=logs_t[2],
         waypoint_index=logs_wp,
         lambda2=np.full(n_log, np.nan),
         V=np.zeros(n_log),
@@ -1233,7 +1236,6 @@ def simulate_fast(
     )
     traj.extra["parallel_step_fraction"] = par_steps / (n_steps + 1)
     traj.extra["verlet_builds"] = int(istate[2])  # 0: all pairs checked directly
-    del logs_x, logs_c, logs_t
     if out is not None:
         _fill(traj, out)
     else:
