@@ -49,6 +49,13 @@ def one_blas_thread() -> Iterator[None]:
         yield
 
 
+def solve_threads(n_agents: int) -> contextlib.AbstractContextManager[None]:
+    """The context for λ2's solve of ``n_agents``: :func:`one_blas_thread` above
+    DIRECT_MAX_AGENTS agents; below, nothing (a solve that small stays on one thread anyway,
+    and setting the limit costs more than the solve of a few agents)."""
+    return one_blas_thread() if n_agents > DIRECT_MAX_AGENTS else contextlib.nullcontext()
+
+
 def _within(R: NDArray[np.float64], i: NDArray[np.intp], j: NDArray[np.intp], r_sen: float):
     d = R[i] - R[j]
     d2 = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]
@@ -223,9 +230,7 @@ def lambda2(n_agents: int, pairs: Pairs, warm: Lambda2Warm | None = None) -> flo
         return 0.0
     if n_agents <= DENSE_LAMBDA2_MAX:
         L = laplacian(n_agents, pairs)
-        # OpenBLAS may split a larger solve over the cores: slower for these sizes (above)
-        ctx = one_blas_thread() if n_agents > DIRECT_MAX_AGENTS else contextlib.nullcontext()
-        with ctx:
+        with solve_threads(n_agents):  # OpenBLAS may split a larger solve over the cores
             w = scipy.linalg.eigvalsh(L, subset_by_index=[1, 1])
         return float(max(w[0], 0.0))
     L, deg = _sparse_laplacian(n_agents, pairs)

@@ -271,7 +271,7 @@ def guide(
         c = fns.law(sub, target, informed, params, obstacles_m=obstacles_m,
                     obstacle_radius_m=obstacle_radius_m, obstacle_gain=obstacle_gain)
     if lambda2:
-        with graph.one_blas_thread():  # a small solve: one thread is faster (graph.py)
+        with graph.solve_threads(sub.n_agents):  # one BLAS thread is faster (graph.py)
             lam2 = fns.lambda2(sub.n_agents, c.pairs, warm)
     else:
         lam2 = math.nan

@@ -121,3 +121,17 @@ def test_one_blas_thread_limits_blas_inside_the_block_only():
         lam = graph.lambda2(n, pairs)
     assert lam == pytest.approx(2.0 - 2.0 * math.cos(2.0 * math.pi / n), rel=1e-9)
     assert blas_threads() == before
+
+
+def test_solve_threads_limits_blas_above_the_direct_size_only():
+    from threadpoolctl import threadpool_info
+
+    def blas_threads():
+        return [d["num_threads"] for d in threadpool_info() if d["user_api"] == "blas"]
+
+    before = blas_threads()
+    with graph.solve_threads(graph.DIRECT_MAX_AGENTS):
+        assert blas_threads() == before
+    with graph.solve_threads(graph.DIRECT_MAX_AGENTS + 1):
+        assert blas_threads() == [1] * len(before)
+    assert blas_threads() == before
