@@ -18,8 +18,9 @@ Aircraft ``k..m`` of a small :class:`~flight_sim.sim.FlightSim` compute what the
 the swarm's: each has its own JSBSim FDM and its own rows of every array, and nothing draws
 random numbers, but for one coupling: a setpoint on any aircraft makes the next step run
 navigation for all of them (``FlightSim.navigation_due``), with a shorter navigation step.
-The groups therefore agree before every step, over a socket between every two children,
-whether navigation runs (:meth:`AircraftGroup.agree`); at every third step it runs anyway and
+The groups therefore agree, before each batch of ``io_divider`` steps (the setpoints come
+in between batches), over a socket between every two children, whether navigation runs
+(:meth:`AircraftGroup.agree`); a batch that starts on a navigation step runs it anyway and
 there is nothing to agree.
 
 A child ignores SIGINT (the parent, in the same process group, handles Ctrl-C and closes
@@ -69,12 +70,17 @@ class AircraftProcessError(SwarmGuidanceError, RuntimeError):
     """An aircraft worker process failed, died or did not answer in time."""
 
 
+class PeerGone(AircraftProcessError):
+    """A group lost its link to another group: that one failed or died (a consequence, not
+    the cause, which :meth:`AircraftWorkers.advance` looks for before it reports this)."""
+
+
 class AircraftGroup:
     """Aircraft of a flown run and their endpoints, serviced as flight-sim services them.
 
     ``cut`` arguments are indices into this group's aircraft whose service link is cut.
     ``peers``: a socket to each other group of the swarm (none in-process), through which the
-    groups agree before every step whether navigation runs (:meth:`agree`).
+    groups agree before each batch of steps whether navigation runs (:meth:`agree`).
     """
 
     def __init__(self, sim: FlightSim, runner: SwarmRunner,
@@ -155,7 +161,7 @@ class AircraftGroup:
                     raise ConnectionResetError
                 due = due or got == b"\x01"
         except OSError as e:  # not the command pipe's: this child goes on to report it
-            raise AircraftProcessError("another aircraft worker closed its link to this one") from e
+            raise PeerGone("another aircraft worker closed its link to this one") from e
         if due and not mine:
             sim.invalidate()
 
@@ -262,6 +268,9 @@ def serve(conn: Connection, peers: Sequence[socket.socket] = ()) -> None:
                     conn.send(("error", f"unknown command {cmd[0]!r}"))
             except (BrokenPipeError, ConnectionResetError):
                 return
+            except PeerGone as e:  # another group's failure: it reports its own
+                group.close_peers()
+                conn.send(("peer", str(e)))
             except Exception:
                 group.close_peers()  # the flight cannot go on: nobody waits for this group
                 conn.send(("error", traceback.format_exc()))
@@ -337,7 +346,10 @@ class AircraftWorkers:
             raise
         finally:
             theirs.close()
-        exited = os.pidfd_open(proc.pid) if hasattr(os, "pidfd_open") else -1  # Linux
+        try:
+            exited = os.pidfd_open(proc.pid)  # Linux 5.3 and later
+        except (AttributeError, OSError):  # elsewhere, or refused (seccomp): poll the child
+            exited = -1
         w = _Worker(proc, Connection(ours.detach()), exited, spec.first, spec.n_aircraft)
         w.conn.send(spec)  # answered by "ready"
         w.pending = 1
@@ -379,6 +391,8 @@ class AircraftWorkers:
             w.pending -= 1
             if msg[0] == "error":
                 raise AircraftProcessError(f"{w.name} failed:\n{msg[1]}")
+            if msg[0] == "peer":
+                raise PeerGone(f"{w.name} stopped: {msg[1]}")
             if w.pending <= 0:
                 if msg[0] != kind:
                     raise AircraftProcessError(f"{w.name} answered {msg[0]!r}, not {kind!r}")
@@ -388,25 +402,46 @@ class AircraftWorkers:
         """Every child flies ``steps`` FDM steps (``AircraftGroup.advance``) at once; returns
         when all are done. ``cut``: the swarm's aircraft indices whose link is cut."""
         cmd = ("advance", int(steps), frozenset(cut))
+        sent = 0
         try:
             for w in self._workers:
                 self._send(w, *cmd)
+                sent += 1
             for w in self._workers:
                 self._answer(w, "done", ADVANCE_TIMEOUT_S)
         except (AircraftProcessError, OSError) as e:
             self.failed = True
-            # a child that died makes the others fail at their next agreement: name it (its
-            # sockets close a moment before it can be waited for)
-            deadline = time.monotonic() + 1.0
-            while True:
-                for w in self._workers:
-                    if w.proc.poll() is not None:
-                        raise AircraftProcessError(
-                            f"{w.name} exited with status {w.proc.returncode}"
-                        ) from e
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.01)
+            culprit = self._culprit()
+            if culprit is None:
+                raise
+            raise culprit from e
+        except BaseException:
+            # interrupted (Ctrl-C) with the command sent to some children only: they wait on
+            # the others at their next agreement, so the flight cannot go on
+            if 0 < sent < len(self._workers):
+                self.failed = True
+            raise
+
+    def _culprit(self) -> AircraftProcessError | None:
+        """After a failed advance, the child that caused it, if it can be told within a
+        second: one that died (its sockets close a moment before it can be waited for, so
+        the others may complain first), or one that reported an error of its own rather than
+        a peer's loss (:class:`PeerGone`)."""
+        deadline = time.monotonic() + 1.0
+        while True:
+            for w in self._workers:
+                if w.proc.poll() is not None:
+                    return AircraftProcessError(f"{w.name} exited with status {w.proc.returncode}")
+            for w in self._workers:
+                with contextlib.suppress(EOFError, OSError):
+                    while w.pending > 0 and w.conn.poll():
+                        msg = w.conn.recv()
+                        w.pending -= 1
+                        if msg[0] == "error":
+                            return AircraftProcessError(f"{w.name} failed:\n{msg[1]}")
+            if time.monotonic() > deadline:
+                return None
+            time.sleep(0.01)
 
     def state(self) -> AircraftState:
         """Every aircraft's state, in swarm order."""

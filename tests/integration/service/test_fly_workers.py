@@ -285,12 +285,14 @@ def test_groups_agree_on_navigation_steps_as_one_flightsim_runs_them(agree):
     one = AircraftGroup(whole, _NoLinks())
 
     def both(steps):
-        threads = [threading.Thread(target=g.advance, args=(steps, set())) for g in groups]
+        threads = [threading.Thread(target=g.advance, args=(steps, set()), daemon=True)
+                   for g in groups]  # fmt: skip
         for th in threads:
             th.start()
         one.advance(steps, set())
         for th in threads:
             th.join(30.0)
+            assert not th.is_alive(), "the groups did not finish their steps (deadlock)"
 
     both(2)  # step 2: no navigation step
     whole.set_altitude(0, 130.0)
