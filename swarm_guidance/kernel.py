@@ -1193,7 +1193,7 @@ def simulate_fast(
             par_steps += (s1 - s0) if par else 0
             if progress is not None:
                 progress(min(s1, n_steps), n_steps)
-            if beside is not None:
+            if beside is not None and s1 <= n_steps:  # the last piece's: on all cores, after
                 beside.add(logs_wp, int(istate[1]))
             s0 = s1
         out = None if beside is None else beside.finish(logs_wp)

@@ -75,10 +75,12 @@ def add4(typingctx: Any, arr: Any, c: Any, j: Any, m0: Any, v0: Any, v1: Any, v2
          v3: Any) -> Any:  # fmt: skip
     """arr[c, j, m0:m0 + 4] += (v0, v1, v2, v3) as one 4-lane load, add and store.
 
-    arr: a float64 3-D array; c, j, m0 integers (not negative: no wraparound) with m0 + 4 <=
-    arr.shape[2]; v0..v3 floats. No bounds check: the caller's indices must be in range.
+    arr: a C-contiguous float64 3-D array (the four elements must be adjacent in memory);
+    c, j, m0 integers (not negative: no wraparound) with m0 + 4 <= arr.shape[2]; v0..v3
+    floats. No bounds check: the caller's indices must be in range.
     """
-    if not (isinstance(arr, types.Array) and arr.ndim == 3 and arr.dtype == types.float64):
+    if not (isinstance(arr, types.Array) and arr.ndim == 3 and arr.dtype == types.float64
+            and arr.layout == "C"):  # fmt: skip
         return None
     if not all(isinstance(t, types.Integer) for t in (c, j, m0)):
         return None
