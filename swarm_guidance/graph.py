@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import threading
 import warnings
 from collections.abc import Iterator
 
@@ -36,6 +37,11 @@ def _blas() -> ThreadpoolController:
     return ThreadpoolController()
 
 
+#: BLAS's thread count is the process's: blocks in several threads take turns (re-entrant, so
+#: a block may hold another, as the service's does around graph.lambda2's).
+_BLAS_LOCK = threading.RLock()
+
+
 @contextlib.contextmanager
 def one_blas_thread() -> Iterator[None]:
     """Run the block with the BLAS / LAPACK libraries on one thread each (threadpoolctl).
@@ -43,9 +49,11 @@ def one_blas_thread() -> Iterator[None]:
     The eigen-solves of λ2 are of matrices of at most DENSE_LAMBDA2_MAX rows. OpenBLAS splits
     such a solve over all cores, and on a machine whose other core is busy (the aircraft of a
     flown run, other work) its threads wait for each other: a 250-vehicle solve that takes
-    1.5 ms on one thread took 30-120 ms on two. Nothing else in the process changes.
+    1.5 ms on one thread took 30-120 ms on two. The limit is the process's while the block
+    runs (BLAS has one setting): blocks in other threads wait for it to end, BLAS calls
+    outside any block in other threads run on one thread meanwhile.
     """
-    with _blas().limit(limits=1, user_api="blas"):
+    with _BLAS_LOCK, _blas().limit(limits=1, user_api="blas"):
         yield
 
 
