@@ -181,6 +181,32 @@ def test_a_child_that_dies_is_reported_and_the_others_are_closed():
     assert _wait_gone(pids) == []
 
 
+def test_a_child_that_fails_is_named_not_the_peer_that_lost_it():
+    """The second child fails on its command (a step count that is not a number); the first,
+    waiting on it to agree on navigation, loses its link and answers first: the error names
+    the failed child and carries its traceback."""
+    sc = load_scenario(THESIS / "2d-run1.toml")
+    loop = ClosedLoop(sc, FlyOptions(base_port=27760, tlog=False, aircraft_processes=2))
+    pids = loop.aircraft_pids
+    workers = loop._workers
+    assert workers is not None
+    send = workers._send
+
+    def bad_for_the_second(w, *cmd):
+        if w is workers._workers[1] and cmd[0] == "advance":
+            cmd = ("advance", "six", cmd[2])
+        send(w, *cmd)
+
+    try:
+        loop.run(0.2)
+        workers._send = bad_for_the_second  # type: ignore[method-assign]
+        with pytest.raises(AircraftProcessError, match=r"(?s)aircraft 3\.\.5.*failed.*ValueError"):
+            loop.run(0.2)
+    finally:
+        loop.close()
+    assert _wait_gone(pids) == []
+
+
 def test_children_die_with_a_killed_parent(tmp_path):
     script = (
         "import os, sys, time\n"
