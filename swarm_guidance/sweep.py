@@ -506,7 +506,7 @@ _flight_processes = threading.local()  # .process: this thread's _FlightProcess
 def fly_time_limit(sc: Scenario) -> float:
     """Wall seconds a flown run of ``sc`` may take in its own process before it is ended: two
     minutes for start-up, plus the simulated duration once per 20 aircraft (at least once).
-    Measured flights run 2.3x to 3.8x real time with 45 aircraft, 0.3x to 0.5x with 250
+    Measured flights run 2.5x to 4.6x real time with 45 aircraft, 0.4x to 0.9x with 250
     (docs/speed.md), so this is some five times the expected wall time or more."""
     return 120.0 + float(sc.duration) * max(1.0, sc.n_agents / 20.0)
 
@@ -599,6 +599,8 @@ class _FlightProcess:
     def fly(self, sc: Scenario, limit_s: float) -> tuple[Any, ...]:
         """("ok", (trajectory, scenario)) or ("failed", error, traceback)."""
         try:
+            self._stderr.seek(0)  # this flight's stderr only (the offset is the child's too)
+            self._stderr.truncate()
             self._requests.send(sc)
             if not self._results.poll(limit_s):
                 raise FlightError(f"the flight's process gave no result within its time limit "
@@ -660,10 +662,14 @@ def _die_with_parent(watch_fd: int, parent_pid: int) -> None:
 
 def _flight_process_main() -> None:
     """A flight process (see _FlightProcess): argv is REQUESTS RESULTS WATCH PPID."""
+    import signal
     import sys
     from multiprocessing.connection import Connection
 
     req_fd, res_fd, watch_fd, ppid = (int(x) for x in sys.argv[1:5])
+    # Ctrl-C at a terminal reaches the whole process group: the sweep handles it, and this
+    # process ends with its worker
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(watch_fd, ppid)
     requests = Connection(req_fd, writable=False)
     results = Connection(res_fd, readable=False)
