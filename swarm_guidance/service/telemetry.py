@@ -154,7 +154,11 @@ class VehicleTrack:
         while ft and ft[0] <= now_s - RATE_WINDOW_S:
             ft.popleft()
         start = now_s - min(window_s, RATE_WINDOW_S)
-        n = sum(1 for t in ft if t > start)
+        n = 0  # the times are in arrival order (never earlier): count back from the newest
+        for t in reversed(ft):
+            if t <= start:
+                break
+            n += 1
         return n / min(window_s, RATE_WINDOW_S)
 
     def update_airspeed(self, airspeed_mps: float, now_s: float) -> bool:

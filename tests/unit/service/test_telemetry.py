@@ -2,6 +2,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from swarm_guidance.service.link import LinkError, read_signing_key
 from swarm_guidance.service.telemetry import PositionFix, VehicleTrack
@@ -105,3 +107,28 @@ def test_the_input_rate_is_the_rate_fixes_arrive():
         tr.update_position(PositionFix(np.array([k * 0.5, 0, 100]), v, k * 0.05, k * 0.05))
     assert abs(tr.input_rate_hz(2.0) - 20.0) < 1e-9
     assert tr.input_rate_hz(10.0) == 0.0  # nothing for longer than the window
+
+
+@settings(max_examples=200, deadline=None)
+@given(
+    gaps=st.lists(st.sampled_from([0.0, 0.01, 0.04, 0.05, 0.3, 1.7]), min_size=0, max_size=80),
+    later=st.floats(0.0, 5.0),
+    window=st.floats(0.05, 5.0),
+)
+def test_the_input_rate_counts_the_fixes_within_the_window(gaps, later, window):
+    """Against a count of every kept arrival time inside the window (ties included: equal
+    arrival times, and times exactly at the window's start, which do not count)."""
+    from swarm_guidance.service.telemetry import RATE_WINDOW_S
+
+    tr = VehicleTrack(1)
+    v = np.array([10.0, 0.0, 0.0])
+    t = 0.0
+    for k, gap in enumerate(gaps):
+        t += gap
+        assert tr.update_position(PositionFix(np.array([k * 0.5, 0, 100]), v, t, t))
+    now = t + later
+    kept = list(tr.fix_times_s)
+    got = tr.input_rate_hz(now, window)
+    w = min(window, RATE_WINDOW_S)
+    survivors = [x for x in kept if x > now - RATE_WINDOW_S]
+    assert got == sum(1 for x in survivors if x > now - w) / w
