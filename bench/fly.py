@@ -33,14 +33,22 @@ def _scenario(n: int) -> tuple[Scenario, float]:
     return large_swarm(n, 60.0, 0.002, 25), -850.0  # the block's 1 000 m down to 150 m
 
 
-def _flight(n: int, warm_s: float, seconds: float, one_pass: bool) -> dict[str, Any]:
-    from swarm_guidance.service.fly import ClosedLoop, FlyOptions
+def _options(n: int, offset: float, processes: int = 0) -> Any:
+    """The FlyOptions of every case's flight of ``n`` aircraft, on free ports."""
+    from swarm_guidance.service.fly import FlyOptions
 
-    sc, offset = _scenario(n)
     # above 45 vehicles λ2 once a second: recomputed every tick it is most of a 250-vehicle
     # tick, and it is only recorded (docs/speed.md)
-    opts = FlyOptions(base_port=free_base_port(n), altitude_offset_m=offset, tlog=False,
-                      lambda2_period_s=None if n <= 45 else 1.0)
+    return FlyOptions(base_port=free_base_port(n), altitude_offset_m=offset, tlog=False,
+                      lambda2_period_s=None if n <= 45 else 1.0,
+                      aircraft_processes=processes)  # fmt: skip
+
+
+def _flight(n: int, warm_s: float, seconds: float, one_pass: bool) -> dict[str, Any]:
+    from swarm_guidance.service.fly import ClosedLoop
+
+    sc, offset = _scenario(n)
+    opts = _options(n, offset)
     before = DatagramDecoder.one_pass_default
     DatagramDecoder.one_pass_default = one_pass
     try:
@@ -148,12 +156,10 @@ def _split_flight(n: int, warm_s: float, seconds: float, processes: int) -> dict
     """The flight of :func:`_flight` with the aircraft in ``processes`` worker processes (0:
     in this one), timed apart: the aircraft's advance (the parent waiting on its children)
     and the service's tick. Also returns the measured seconds' records and final states."""
-    from swarm_guidance.service.fly import ClosedLoop, FlyOptions
+    from swarm_guidance.service.fly import ClosedLoop
 
     sc, offset = _scenario(n)
-    opts = FlyOptions(base_port=free_base_port(n), altitude_offset_m=offset, tlog=False,
-                      lambda2_period_s=None if n <= 45 else 1.0,
-                      aircraft_processes=processes)  # fmt: skip
+    opts = _options(n, offset, processes)
     loop = ClosedLoop(sc, opts)
     try:
         loop.run(warm_s)

@@ -38,7 +38,7 @@ def _blas() -> ThreadpoolController:
 
 
 #: BLAS's thread count is the process's: blocks in several threads take turns (re-entrant, so
-#: a block may hold another, as the service's does around graph.lambda2's).
+#: that a block may call code that holds one of its own).
 _BLAS_LOCK = threading.RLock()
 
 

@@ -1472,7 +1472,9 @@ def kernel_lambda2(
         return 0.0
     if n_agents > graph.DENSE_LAMBDA2_MAX:
         return graph.lambda2(n_agents, pairs, warm)
-    return float(_lambda2_dense(n_agents, np.ascontiguousarray(pairs, dtype=np.int64)))
+    pairs64 = np.ascontiguousarray(pairs, dtype=np.int64)
+    with graph.solve_threads(n_agents):  # as graph.lambda2's dense solve
+        return float(_lambda2_dense(n_agents, pairs64))
 
 
 @njit(cache=True, error_model="numpy")

@@ -310,12 +310,6 @@ class ClosedLoop:
         """Process ids of the aircraft's worker processes (none in-process)."""
         return [] if self._workers is None else self._workers.pids
 
-    def _io(self) -> None:
-        """flight-sim's socket service of every aircraft (``AircraftGroup.io``), the aircraft
-        in :attr:`cut` cut off from the service."""
-        assert self._group is not None
-        self._group.io(self.cut)
-
     def advance(self, seconds: float) -> None:
         """Fly the aircraft for ``seconds`` with their endpoints serviced as in flight-sim."""
         steps = max(1, round(seconds / self.dt_s))

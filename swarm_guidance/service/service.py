@@ -270,11 +270,7 @@ def guide(
     else:
         c = fns.law(sub, target, informed, params, obstacles_m=obstacles_m,
                     obstacle_radius_m=obstacle_radius_m, obstacle_gain=obstacle_gain)
-    if lambda2:
-        with graph.solve_threads(sub.n_agents):  # one BLAS thread is faster (graph.py)
-            lam2 = fns.lambda2(sub.n_agents, c.pairs, warm)
-    else:
-        lam2 = math.nan
+    lam2 = fns.lambda2(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
     Vval = fns.energy(sub, target, informed, params, c.pairs).V
     sp = fns.setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
     if params.model == "2d":  # hold each aircraft's altitude in a planar run
