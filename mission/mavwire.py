@@ -239,9 +239,7 @@ def frame(mav: Any, cls: Any, wire_values: Sequence[Any]) -> bytes:
     ``cls(...).pack(mav)`` makes it: MAVLink 2, ``mav``'s sequence number and source, signed
     if ``mav`` signs (its signing timestamp moves on by one, as pymavlink's does)."""
     payload = cls.unpacker.pack(*wire_values)
-    plen = len(payload)
-    while plen > 1 and payload[plen - 1] == 0:  # MAVLink 2 drops trailing zeros
-        plen -= 1
+    plen = max(1, len(payload.rstrip(b"\x00")))  # MAVLink 2 drops trailing zeros (not the 1st)
     sig = mav.signing
     signed = bool(sig.sign_outgoing)
     mid = cls.id
@@ -254,3 +252,53 @@ def frame(mav: Any, cls: Any, wire_values: Sequence[Any]) -> bytes:
         out += hashlib.sha256(sig.secret_key + out).digest()[:6]
         sig.timestamp += 1
     return out
+
+
+#: Per message class, its wire fields in order with their lengths (None: a class with char
+#: fields, which pymavlink packs itself).
+_PACK_PLANS: dict[type, list[tuple[str, int]] | None] = {}
+
+
+def _pack_plan(cls: Any) -> list[tuple[str, int]] | None:
+    fmt = cls.unpacker.format
+    if "s" in (fmt if isinstance(fmt, str) else fmt.decode()):
+        return None
+    return list(zip(cls.ordered_fieldnames, cls.lengths, strict=True))
+
+
+def pack(mav: Any, msg: Any) -> bytes:
+    """``msg.pack(mav)`` for MAVLink 2, byte for byte, by :func:`frame` (arrays included; a
+    message with char fields is packed by pymavlink). Like pymavlink it leaves the frame in
+    ``msg``'s buffer (``get_msgbuf``); it does not rebuild the message's header object."""
+    cls = type(msg)
+    try:
+        plan = _PACK_PLANS[cls]
+    except KeyError:
+        plan = _PACK_PLANS[cls] = _pack_plan(cls)
+    if plan is None:
+        return bytes(msg.pack(mav))
+    values: list[Any] = []
+    for name, n in plan:
+        v = getattr(msg, name)
+        if n == 1:
+            values.append(v)
+        else:  # as pymavlink: items 0..n-1 of the array
+            values.extend([v[i] for i in range(n)])
+    buf = frame(mav, cls, values)
+    msg._msgbuf = bytearray(buf)
+    return buf
+
+
+def send(mav: Any, msg: Any) -> bytes:
+    """What pymavlink's ``MAVLink.send(msg)`` does, with the frame made by :func:`pack`:
+    written to ``mav.file``, the sequence number and counters moved on, the send callback
+    called. Returns the frame."""
+    buf = pack(mav, msg)
+    mav.file.write(buf)
+    mav.seq = (mav.seq + 1) % 256
+    mav.total_packets_sent += 1
+    mav.total_bytes_sent += len(buf)
+    if (mav.send_callback is not None and mav.send_callback_args is not None
+            and mav.send_callback_kwargs is not None):  # fmt: skip
+        mav.send_callback(msg, *mav.send_callback_args, **mav.send_callback_kwargs)
+    return buf

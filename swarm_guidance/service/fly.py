@@ -9,6 +9,7 @@ and sends setpoints. Faster than real time, and deterministic up to socket timin
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -270,6 +271,10 @@ class ClosedLoop:
                                     trim_throttle=g.throttle_trim)  # fmt: skip
         self.service = GuidanceService(self.config, self.links, self.adapter,
                                        clock=lambda: self.time_s)  # fmt: skip
+        if self._workers is not None:  # decode telemetry while the aircraft step
+            self._workers.serve_while_waiting(
+                {fd: functools.partial(self.links.prefetch, k)
+                 for fd, k in self.links.datagram_sockets().items()})  # fmt: skip
         self.recorder = FlightRecorder(self.config.informed, waypoints, opts.record_every)
         self.tick_compute_s: list[float] = []  # state estimate, law and setpoints
         self.tick_total_s: list[float] = []  # also reading and decoding all telemetry, sending

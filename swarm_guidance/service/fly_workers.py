@@ -32,13 +32,14 @@ from __future__ import annotations
 import contextlib
 import os
 import select
+import selectors
 import signal
 import socket
 import subprocess
 import sys
 import time
 import traceback
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
 from multiprocessing.connection import Connection, wait
 from typing import TYPE_CHECKING, Any
@@ -325,12 +326,49 @@ class AircraftWorkers:
             for socks in links.values():
                 for sock in socks:
                     sock.close()
+        #: Sockets served while waiting on the children (:meth:`serve_while_waiting`).
+        self._selector: selectors.BaseSelector | None = None
         try:
             for w in self._workers:
                 self.dt_s = float(self._answer(w, "ready", START_TIMEOUT_S)[1])
         except BaseException:
             self.close()
             raise
+
+    def serve_while_waiting(self, readers: dict[int, Callable[[], None]]) -> None:
+        """While the parent waits on its children to advance, call ``readers[fd]`` whenever
+        file descriptor ``fd`` is readable: the service decodes the telemetry the aircraft
+        send while they still step (:meth:`~swarm_guidance.service.link.MavLinks.prefetch`)
+        instead of all of it at its tick, on a core that would otherwise wait."""
+        if self._selector is None:
+            self._selector = selectors.DefaultSelector()
+        for fd, read in readers.items():
+            self._selector.register(fd, selectors.EVENT_READ, read)
+
+    def _wait(self, watch: list[Any], timeout_s: float) -> bool:
+        """Whether any of ``watch`` became ready within ``timeout_s``
+        (``multiprocessing.connection.wait``), serving the watched sockets meanwhile."""
+        sel = self._selector
+        if sel is None:
+            return bool(wait(watch, timeout_s))
+        for f in watch:
+            sel.register(f, selectors.EVENT_READ, None)
+        try:
+            deadline = time.monotonic() + timeout_s
+            while True:
+                ready = False
+                for key, _ in sel.select(max(0.0, deadline - time.monotonic())):
+                    if key.data is None:
+                        ready = True
+                    else:
+                        key.data()
+                if ready:
+                    return True
+                if time.monotonic() >= deadline:
+                    return False
+        finally:
+            for f in watch:
+                sel.unregister(f)
 
     @staticmethod
     def _spawn(spec: GroupSpec, peers: Sequence[socket.socket]) -> _Worker:
@@ -369,8 +407,7 @@ class AircraftWorkers:
             self.failed = True
             raise
 
-    @staticmethod
-    def _read(w: _Worker, kind: str, timeout_s: float) -> tuple[Any, ...]:
+    def _read(self, w: _Worker, kind: str, timeout_s: float) -> tuple[Any, ...]:
         deadline = time.monotonic() + timeout_s
         watch: list[Any] = [w.conn] if w.exited < 0 else [w.conn, w.exited]
         while True:
@@ -378,7 +415,7 @@ class AircraftWorkers:
             if left <= 0:
                 raise AircraftProcessError(f"{w.name} did not answer within {timeout_s:g} s")
             # without a pidfd, look at the child once a second
-            if not wait(watch, min(left, 1.0)) and w.proc.poll() is None:
+            if not self._wait(watch, min(left, 1.0)) and w.proc.poll() is None:
                 continue
             try:
                 if not w.conn.poll():
@@ -477,6 +514,9 @@ class AircraftWorkers:
                 with contextlib.suppress(OSError):
                     os.close(w.exited)
         self._workers = []
+        if self._selector is not None:
+            self._selector.close()
+            self._selector = None
 
 
 #: Record fields that hold wall-clock times, not the flight.

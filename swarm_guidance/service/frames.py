@@ -63,12 +63,17 @@ def parallel_transport(
     return T_new.copy(), N, B
 
 
-def transport_one(frame: tuple[Array, Array, Array], T_new: Array) -> tuple[Array, Array, Array]:
+def transport_one(
+    frame: tuple[Array, Array, Array], T_new: Array | tuple[float, float, float]
+) -> tuple[Array, Array, Array]:
     """:func:`parallel_transport` of a single frame ((3,) vectors), without array overhead
     (a fix a vehicle, many times a second: plain floats, written out per component)."""
     T0, N0, _ = frame
     a0, a1, a2 = T0.tolist()
-    t0, t1, t2 = np.asarray(T_new, dtype=np.float64).tolist()
+    if isinstance(T_new, tuple):
+        t0, t1, t2 = T_new
+    else:
+        t0, t1, t2 = np.asarray(T_new, dtype=np.float64).tolist()
     s = math.sqrt(t0**2 + t1**2 + t2**2)
     t0, t1, t2 = t0 / s, t1 / s, t2 / s
     k0, k1, k2 = a1 * t2 - a2 * t1, a2 * t0 - a0 * t2, a0 * t1 - a1 * t0

@@ -25,6 +25,7 @@ os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing, needed for signing
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mission import mavwire
 from mission.mavwire import DatagramDecoder
 from swarm_guidance.errors import SwarmGuidanceError
 
@@ -165,6 +166,8 @@ class MavLinks:
             self.conns.append(conn)
         # a datagram's frames in one pass (pymavlink's parser for anything unusual)
         self._decoders = [DatagramDecoder(c.mav) for c in self.conns]
+        #: Per link, messages :meth:`prefetch` decoded that :meth:`poll` has not taken yet.
+        self._early: list[list[Any]] = [[] for _ in self.conns]
         self.names = list(connections)
         self.route: dict[int, int] = {}
         self.counters = LinkCounters()
@@ -174,18 +177,39 @@ class MavLinks:
         self.source_component = source_component
 
     def poll(self) -> list[Any]:
-        """All messages waiting on every link (decoded, good ones only)."""
+        """All messages waiting on every link (decoded, good ones only), link by link, each
+        link's in the order they arrived (those :meth:`prefetch` decoded first)."""
         out: list[Any] = []
         for k, conn in enumerate(self.conns):
             if isinstance(conn, mavutil.mavudp):
+                early = self._early[k]
+                if early:
+                    self._early[k] = []
+                    for msg in early:
+                        self._take(k, msg, out)
                 self._poll_datagrams(k, conn, out)
             else:
                 self._poll_stream(k, conn, out)
         return out
 
-    def _poll_datagrams(self, k: int, conn: Any, out: list[Any]) -> None:
+    def datagram_sockets(self) -> dict[int, int]:
+        """File descriptor of each datagram link's socket, to the link's index (for
+        :meth:`prefetch` when the socket is readable)."""
+        return {conn.port.fileno(): k for k, conn in enumerate(self.conns)
+                if isinstance(conn, mavutil.mavudp)}  # fmt: skip
+
+    def prefetch(self, k: int) -> None:
+        """Read and decode what waits on datagram link ``k`` now, to be taken by the next
+        :meth:`poll` in the same order: decoding is the bulk of a poll, and this does it while
+        the caller would wait anyway (``fly``'s parent while its aircraft step). What the
+        service sees is unchanged: it handles the messages at its tick, link by link in arrival
+        order (socket and decode errors are counted here, at once)."""
+        self._poll_datagrams(k, self.conns[k], self._early[k], take=False)
+
+    def _poll_datagrams(self, k: int, conn: Any, out: list[Any], take: bool = True) -> None:
         # A datagram holds whole frames: parse each one alone and forget its leftovers, so a
         # truncated or garbage datagram can never swallow the start of the next good one.
+        dec = self._decoders[k]
         while True:
             try:
                 data = conn.recv()
@@ -194,7 +218,6 @@ class MavLinks:
                 return
             if not data:
                 return
-            dec = self._decoders[k]
             try:
                 msgs = dec.decode(data)
             except Exception as e:  # pymavlink raises assorted errors on hostile bytes
@@ -203,8 +226,11 @@ class MavLinks:
             if dec.leftover:
                 # the parser still waits on the rest of a frame the datagram cut short
                 self.counters.dropped["truncated frame"] += 1
-            for msg in msgs:
-                self._take(k, msg, out)
+            if take:
+                for msg in msgs:
+                    self._take(k, msg, out)
+            else:
+                out.extend(msgs)
 
     def _poll_stream(self, k: int, conn: Any, out: list[Any]) -> None:
         while True:
@@ -243,14 +269,14 @@ class MavLinks:
                 self.counters.dropped["no peer yet"] += 1
                 continue
             try:
-                conn.mav.send(msg)
+                buf = mavwire.send(conn.mav, msg)  # pymavlink's send, packed in one pass
             except OSError as e:  # e.g. nobody listening yet on a udpout port
                 self.counters.dropped[f"send error: {e.errno}"] += 1
                 continue
             sent = True
-            self.counters.sent_bytes += len(msg.get_msgbuf())
+            self.counters.sent_bytes += len(buf)
             if self.tlog is not None:  # only what was sent goes into the log
-                self.tlog.write(bytes(msg.get_msgbuf()))
+                self.tlog.write(buf)
         if sent:
             self.counters.sent[msg.get_type()] += 1
 

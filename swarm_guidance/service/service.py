@@ -468,8 +468,10 @@ class GuidanceService:
         ts = getattr(msg, "target_system", 0)
         return ts in (0, self.links.source_system)
 
-    def handle(self, msg: Any, now: float) -> None:
-        """Update the tracks from one decoded message (pymavlink message object)."""
+    def handle(self, msg: Any, now: float,
+               enu: tuple[float, float, float] | None = None) -> None:  # fmt: skip
+        """Update the tracks from one decoded message (pymavlink message object); ``enu``: a
+        GLOBAL_POSITION_INT's local position if already converted (:meth:`poll`)."""
         sysid = msg.get_srcSystem()
         if sysid == self.links.source_system and msg.get_srcComponent() == (
             self.links.source_component
@@ -514,8 +516,8 @@ class GuidanceService:
             if not (-90 <= lat <= 90 and -180 <= lon <= 180):
                 tr.counters.rejected_position += 1
                 return
-            e, n, u = self._frame.enu(lat, lon, alt)
-            vel = np.array([msg.vy, msg.vx, -msg.vz], dtype=float) * 0.01
+            e, n, u = self._frame.enu(lat, lon, alt) if enu is None else enu
+            vel = np.array([msg.vy * 0.01, msg.vx * 0.01, -msg.vz * 0.01])  # cm/s, ENU
             reboots = tr.counters.reboots
             taken = tr.update_position(PositionFix(np.array([e, n, u], dtype=float), vel,
                                                    msg.time_boot_ms * 1e-3, now))  # fmt: skip
@@ -543,9 +545,26 @@ class GuidanceService:
     def poll(self) -> int:
         now = self.clock()
         msgs = self.links.poll()
-        for m in msgs:
-            self.handle(m, now)
+        fixes = self._local_positions(msgs)
+        for m, enu in zip(msgs, fixes, strict=True):
+            self.handle(m, now, enu)
         return len(msgs)
+
+    def _local_positions(self, msgs: Sequence[Any]) -> list[tuple[float, float, float] | None]:
+        """The local ENU position of every GLOBAL_POSITION_INT in ``msgs`` (None for the
+        others), converted all at once: ``LocalFrame.enu`` on arrays gives each the same
+        numbers as one at a time, without numpy's cost per call."""
+        out: list[tuple[float, float, float] | None] = [None] * len(msgs)
+        at = [i for i, m in enumerate(msgs) if m.get_type() == "GLOBAL_POSITION_INT"]
+        if not at:
+            return out
+        lat = np.array([msgs[i].lat for i in at], dtype=float) * 1e-7
+        lon = np.array([msgs[i].lon for i in at], dtype=float) * 1e-7
+        alt = np.array([msgs[i].alt for i in at], dtype=float) * 1e-3
+        e, n, u = (c.tolist() for c in self._frame.enu(lat, lon, alt))
+        for j, i in enumerate(at):
+            out[i] = (e[j], n[j], u[j])
+        return out
 
     # ------------------------------------------------------------------ housekeeping
     def _housekeeping(self, now: float) -> None:
@@ -862,16 +881,18 @@ class GuidanceService:
         """Setpoints to ``tracks``, whose rows in ``sp`` are ``rows``; True where the vehicle
         is in the service's mode (commanded)."""
         sent = np.zeros(len(tracks), dtype=bool)
+        # every row as Python floats at once (float() of each array item, without its cost)
+        valid, bank, pitch = sp.valid.tolist(), sp.bank_rad.tolist(), sp.pitch_rad.tolist()
+        speed, climb, alt = sp.airspeed_mps.tolist(), sp.climb_mps.tolist(), sp.altitude_m.tolist()
+        air_l, alt_l, origin_alt = air.tolist(), alt_now.tolist(), float(self._ref[2])
         for j, (k, tr) in enumerate(zip(rows, tracks, strict=True)):
-            if not sp.valid[k]:
+            if not valid[k]:
                 self.counters.rejected_setpoints += 1
                 continue
             vs = VehicleSetpoint(
-                bank_rad=float(sp.bank_rad[k]), pitch_rad=float(sp.pitch_rad[k]),
-                airspeed_mps=float(sp.airspeed_mps[k]), climb_mps=float(sp.climb_mps[k]),
-                altitude_m=float(sp.altitude_m[k]), yaw_rad=float(tr.yaw_rad),
-                airspeed_now_mps=float(air[k]), origin_alt_m=float(self._ref[2]),
-                altitude_now_m=float(alt_now[k]),
+                bank_rad=bank[k], pitch_rad=pitch[k], airspeed_mps=speed[k],
+                climb_mps=climb[k], altitude_m=alt[k], yaw_rad=float(tr.yaw_rad),
+                airspeed_now_mps=air_l[k], origin_alt_m=origin_alt, altitude_now_m=alt_l[k],
             )  # fmt: skip
             if not vs.finite():
                 self.counters.rejected_setpoints += 1

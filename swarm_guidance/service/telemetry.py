@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
+from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -17,6 +18,7 @@ from numpy.typing import NDArray
 from swarm_guidance.service.frames import MIN_SPEED_FOR_DIRECTION, initial_frame, transport_one
 
 Array = NDArray[np.float64]
+F = TypeVar("F", float, Array)
 
 #: Plausibility bounds for telemetry; anything outside is rejected.
 MAX_SPEED_MPS = 150.0
@@ -47,7 +49,9 @@ class LocalFrame:
         lat0, lon0 = np.radians(origin[0]), np.radians(origin[1])
         self._sc = (np.sin(lat0), np.cos(lat0), np.sin(lon0), np.cos(lon0))
 
-    def enu(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
+    def enu(self, lat_deg: F, lon_deg: F, alt_m: F) -> tuple[F, F, F]:
+        """East, north, up of a point, or of arrays of points element by element (each the
+        same numbers as one at a time)."""
         lat, lon = np.radians(lat_deg), np.radians(lon_deg)
         # pymap3d.ecef.geodetic2ecef
         clat, slat = np.cos(lat), np.sin(lat)
@@ -112,12 +116,13 @@ class VehicleTrack:
         """Take a position fix if it is finite and plausible; carry the frame. True if taken."""
         p, v = fix.position_m, fix.velocity_mps
         ok = p.shape == (3,) and v.shape == (3,)
+        speed = math.nan
         if ok:  # the checks on Python floats: a fix a vehicle, many times a second
             (x, y, z), (vx, vy, vz) = p.tolist(), v.tolist()
             ok = (
                 math.isfinite(x + y + z + vx + vy + vz)  # no NaN and no infinity
                 and abs(x) < MAX_ABS_LOCAL_M and abs(y) < MAX_ABS_LOCAL_M and abs(z) < MAX_ALT_M
-                and float(np.linalg.norm(v)) < MAX_SPEED_MPS
+                and (speed := float(np.linalg.norm(v))) < MAX_SPEED_MPS
                 and math.isfinite(fix.vehicle_time_s)
             )  # fmt: skip
         if not ok:
@@ -132,14 +137,12 @@ class VehicleTrack:
             else:
                 self.counters.out_of_order += 1  # an old datagram arriving late
                 return False
-        speed = float(np.linalg.norm(v))
         if speed >= MIN_SPEED_FOR_DIRECTION:
-            T = (v / speed)[None, :]
             if self.frame is None:
-                Tn, Nn, Bn = initial_frame(T)
+                Tn, Nn, Bn = initial_frame((v / speed)[None, :])
                 self.frame = (Tn[0], Nn[0], Bn[0])
-            else:
-                self.frame = transport_one(self.frame, T[0])
+            else:  # v / speed on the floats already at hand: the same quotients
+                self.frame = transport_one(self.frame, (vx / speed, vy / speed, vz / speed))
         self.fix = fix
         ft = self.fix_times_s
         ft.append(fix.received_s)
@@ -153,6 +156,8 @@ class VehicleTrack:
         ft = self.fix_times_s
         while ft and ft[0] <= now_s - RATE_WINDOW_S:
             ft.popleft()
+        if window_s >= RATE_WINDOW_S:  # what is left is the window (it counts a record's rate)
+            return len(ft) / RATE_WINDOW_S
         start = now_s - min(window_s, RATE_WINDOW_S)
         n = 0  # the times are in arrival order (never earlier): count back from the newest
         for t in reversed(ft):

@@ -11,7 +11,7 @@ and ceiling.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 from mission.frames import euler_to_quaternion, quaternion_to_euler
@@ -53,7 +53,10 @@ class VehicleSetpoint:
 
     def finite(self) -> bool:
         """Every field a setpoint is made of is finite (the current altitude may be unknown)."""
-        return all(math.isfinite(v) for k, v in self.__dict__.items() if k != "altitude_now_m")
+        f = math.isfinite
+        return (f(self.bank_rad) and f(self.pitch_rad) and f(self.airspeed_mps)
+                and f(self.climb_mps) and f(self.altitude_m) and f(self.yaw_rad)
+                and f(self.airspeed_now_mps) and f(self.origin_alt_m))  # fmt: skip
 
 
 def within_limits(sp: VehicleSetpoint, limits: VehicleLimits) -> VehicleSetpoint:
@@ -65,14 +68,15 @@ def within_limits(sp: VehicleSetpoint, limits: VehicleLimits) -> VehicleSetpoint
     """
     lim = limits
     bank = lim.bank_limit_rad()
-    return replace(
-        sp,
+    return VehicleSetpoint(  # the fields in order (dataclasses.replace, without its cost)
         bank_rad=clip(sp.bank_rad, -bank, bank),
         pitch_rad=clip(sp.pitch_rad, math.radians(lim.min_pitch_deg),
                        math.radians(lim.max_pitch_deg)),
         airspeed_mps=clip(sp.airspeed_mps, lim.min_airspeed_mps, lim.max_airspeed_mps),
         climb_mps=clip(sp.climb_mps, -lim.max_sink_mps, lim.max_climb_mps),
         altitude_m=clip(sp.altitude_m, lim.min_altitude_m, lim.max_altitude_m),
+        yaw_rad=sp.yaw_rad, airspeed_now_mps=sp.airspeed_now_mps, origin_alt_m=sp.origin_alt_m,
+        altitude_now_m=sp.altitude_now_m,
     )  # fmt: skip
 
 

@@ -13,6 +13,7 @@ os.environ.setdefault("MAVLINK20", "1")
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
+from mission import mavwire
 from mission.mavwire import DatagramDecoder, reset
 
 KEY = bytes(range(32))
@@ -134,3 +135,68 @@ def test_random_damage_decodes_as_pymavlink(junk: bytes, k: int, at: int) -> Non
     data = b"".join(frames[:k]) + junk + b"".join(frames[k:])
     data = data[:at] + data[at + 1 :] if at < len(data) and junk else data
     _same(*_both(data)[:2])
+
+
+class _File:
+    """What a pymavlink MAVLink instance writes to: the frames, kept."""
+
+    def __init__(self) -> None:
+        self.out: list[bytes] = []
+
+    def write(self, buf: bytes) -> None:
+        self.out.append(bytes(buf))
+
+
+def _service_messages(draw: st.DrawFn) -> list:
+    """The messages the guidance service sends, with drawn field values (floats of any
+    size, NaN and infinities, as a frame may carry them; integers over their ranges)."""
+    f = st.floats(width=32, allow_nan=True, allow_infinity=True)
+    u8, u16, u32 = st.integers(0, 255), st.integers(0, 65535), st.integers(0, 2**32 - 1)
+    i32 = st.integers(-(2**31), 2**31 - 1)
+    return [
+        mav.MAVLink_set_attitude_target_message(draw(u32), draw(u8), draw(u8), draw(u8),
+                                                [draw(f) for _ in range(4)], draw(f), draw(f),
+                                                draw(f), draw(f)),
+        mav.MAVLink_command_int_message(draw(u8), draw(u8), draw(u8), draw(u16), draw(u8),
+                                        draw(u8), draw(f), draw(f), draw(f), draw(f), draw(i32),
+                                        draw(i32), draw(f)),
+        mav.MAVLink_set_position_target_global_int_message(
+            draw(u32), draw(u8), draw(u8), draw(u8), draw(u16), draw(i32), draw(i32), draw(f),
+            *(draw(f) for _ in range(8))),
+        mav.MAVLink_command_long_message(draw(u8), draw(u8), draw(u16), draw(u8),
+                                         *(draw(f) for _ in range(7))),
+        mav.MAVLink_heartbeat_message(draw(u8), draw(u8), draw(u8), draw(u32), draw(u8), 3),
+        mav.MAVLink_request_data_stream_message(draw(u8), draw(u8), draw(u8), draw(u16),
+                                                draw(u8)),
+        mav.MAVLink_statustext_message(draw(u8), b"packed by pymavlink itself"),
+    ]  # fmt: skip
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.data(), st.booleans(), st.integers(0, 255))
+def test_send_writes_what_pymavlink_sends(data: st.DataObject, signed: bool, seq: int) -> None:
+    """mavwire.send leaves the same bytes on the wire and the same sender state (sequence,
+    counters, signing timestamp) as pymavlink's MAVLink.send, signed or not, zero payloads and
+    trailing zeros included."""
+    msgs = data.draw(st.composite(_service_messages)())
+    ours, theirs = _File(), _File()
+    a, b = (_sender(KEY if signed else None) for _ in range(2))
+    a.file, b.file = ours, theirs
+    a.seq = b.seq = seq
+    for m in msgs:
+        mavwire.send(a, m)
+        b.send(m)
+    assert ours.out == theirs.out
+    assert (a.seq, a.total_packets_sent, a.total_bytes_sent, a.signing.timestamp) == (
+        b.seq, b.total_packets_sent, b.total_bytes_sent, b.signing.timestamp)
+    assert len(ours.out) == len(msgs)
+
+
+def test_a_zero_payload_keeps_one_byte() -> None:
+    """MAVLink 2 strips trailing zero bytes but keeps the first: an all-zero
+    REQUEST_DATA_STREAM is one byte of payload, as pymavlink packs it."""
+    m = mav.MAVLink_request_data_stream_message(0, 0, 0, 0, 0)
+    tx = _sender()
+    buf = mavwire.pack(tx, m)
+    assert buf[1] == 1
+    assert buf == bytes(m.pack(_sender()))

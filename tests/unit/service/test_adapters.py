@@ -138,3 +138,22 @@ def test_make_adapter_passes_the_limits_and_the_trims():
         VehicleLimits(max_pitch_deg=95.0)
     with pytest.raises(ParameterError, match="finite"):
         VehicleLimits(max_altitude_m=float("inf"))
+
+
+def test_within_limits_carries_every_field_it_does_not_limit() -> None:
+    """Every field of a setpoint inside wide limits comes out as it went in, and each field
+    the limits act on is clipped: a field added to VehicleSetpoint cannot be dropped."""
+    import dataclasses
+
+    from swarm_guidance.service.adapters.base import VehicleSetpoint, within_limits
+    from swarm_guidance.service.setpoints import VehicleLimits
+
+    names = [f.name for f in dataclasses.fields(VehicleSetpoint)]
+    sp = VehicleSetpoint(**{n: 0.01 * (k + 1) for k, n in enumerate(names)})
+    wide = VehicleLimits(min_airspeed_mps=0.001, max_airspeed_mps=100.0,
+                         min_altitude_m=-1e3, max_altitude_m=1e4)  # fmt: skip
+    assert dataclasses.asdict(within_limits(sp, wide)) == dataclasses.asdict(sp)
+    out = within_limits(dataclasses.replace(sp, airspeed_mps=500.0, altitude_m=1e6), wide)
+    assert (out.airspeed_mps, out.altitude_m) == (100.0, 1e4)
+    assert out.yaw_rad == sp.yaw_rad
+    assert out.altitude_now_m == sp.altitude_now_m

@@ -132,3 +132,24 @@ def test_the_input_rate_counts_the_fixes_within_the_window(gaps, later, window):
     w = min(window, RATE_WINDOW_S)
     survivors = [x for x in kept if x > now - RATE_WINDOW_S]
     assert got == sum(1 for x in survivors if x > now - w) / w
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(st.floats(-89.9, 89.9), st.floats(-179.9, 179.9),
+                          st.floats(-400.0, 9000.0)), min_size=1, max_size=40))  # fmt: skip
+def test_local_frame_is_pymap3d_to_the_bit_one_point_or_many(points) -> None:
+    """LocalFrame.enu gives pymap3d.geodetic2enu's numbers to the last bit, for one point at a
+    time and for arrays of points (the service converts a poll's fixes at once)."""
+    import pymap3d
+
+    from swarm_guidance.service.telemetry import LocalFrame
+
+    origin = (-35.363261, 149.165230, 584.0)
+    lf = LocalFrame(origin)
+    lat, lon, alt = (np.array(c) for c in zip(*points, strict=True))
+    many = lf.enu(lat, lon, alt)
+    for k, (a, b, c) in enumerate(points):
+        one = lf.enu(a, b, c)
+        ref = pymap3d.geodetic2enu(a, b, c, *origin)
+        assert [float(x) for x in one] == [float(x) for x in ref]
+        assert [float(x[k]) for x in many] == [float(x) for x in one]
