@@ -24,6 +24,7 @@ messages many times a second and needs only the bytes.
 from __future__ import annotations
 
 import hashlib
+import operator
 import struct
 from collections.abc import Callable, Sequence
 from typing import Any
@@ -254,16 +255,20 @@ def frame(mav: Any, cls: Any, wire_values: Sequence[Any]) -> bytes:
     return out
 
 
-#: Per message class, its wire fields in order with their lengths (None: a class with char
-#: fields, which pymavlink packs itself).
-_PACK_PLANS: dict[type, list[tuple[str, int]] | None] = {}
+#: Per message class: a getter of its wire fields in order and where its arrays are, with
+#: their lengths (None: a class with char fields, which pymavlink packs itself).
+_PACK_PLANS: dict[type, tuple[Callable[[Any], Any], list[tuple[int, int]]] | None] = {}
 
 
-def _pack_plan(cls: Any) -> list[tuple[str, int]] | None:
+def _pack_plan(cls: Any) -> tuple[Callable[[Any], Any], list[tuple[int, int]]] | None:
     fmt = cls.unpacker.format
     if "s" in (fmt if isinstance(fmt, str) else fmt.decode()):
         return None
-    return list(zip(cls.ordered_fieldnames, cls.lengths, strict=True))
+    names = list(cls.ordered_fieldnames)
+    get = operator.attrgetter(*names)
+    one = len(names) == 1
+    arrays = [(k, n) for k, n in enumerate(cls.lengths) if n > 1]
+    return (lambda m: (get(m),)) if one else get, arrays[::-1]  # arrays spliced from the end
 
 
 def pack(mav: Any, msg: Any) -> bytes:
@@ -277,13 +282,13 @@ def pack(mav: Any, msg: Any) -> bytes:
         plan = _PACK_PLANS[cls] = _pack_plan(cls)
     if plan is None:
         return bytes(msg.pack(mav))
-    values: list[Any] = []
-    for name, n in plan:
-        v = getattr(msg, name)
-        if n == 1:
-            values.append(v)
-        else:  # as pymavlink: items 0..n-1 of the array
-            values.extend([v[i] for i in range(n)])
+    get, arrays = plan
+    values = get(msg)
+    if arrays:
+        values = list(values)
+        for k, n in arrays:  # as pymavlink: items 0..n-1 of the array
+            v = values[k]
+            values[k : k + 1] = [v[i] for i in range(n)]
     buf = frame(mav, cls, values)
     msg._msgbuf = bytearray(buf)
     return buf

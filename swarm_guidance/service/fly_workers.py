@@ -54,6 +54,10 @@ if TYPE_CHECKING:
     from flight_sim.runner import RunnerConfig, SwarmRunner
     from flight_sim.sim import AircraftState, FlightSim
 
+#: How often the parent reads the sockets it serves while it waits on its children, s: about
+#: twenty times in a 250-aircraft period, a few in a 45-aircraft one.
+SERVE_PERIOD_S = 0.002
+
 #: Each aircraft socket's receive buffer in a child, bytes (the kernel caps it at
 #: net.core.rmem_max). Between two reads a socket gets what the service sends it in one tick
 #: (a few datagrams) and a service socket one datagram of at most 1 200 bytes each time its
@@ -347,28 +351,22 @@ class AircraftWorkers:
 
     def _wait(self, watch: list[Any], timeout_s: float) -> bool:
         """Whether any of ``watch`` became ready within ``timeout_s``
-        (``multiprocessing.connection.wait``), serving the watched sockets meanwhile."""
+        (``multiprocessing.connection.wait``), serving the watched sockets meanwhile: every
+        :data:`SERVE_PERIOD_S`, each readable one at once (so a read takes many datagrams, not
+        one a wake-up)."""
         sel = self._selector
         if sel is None:
             return bool(wait(watch, timeout_s))
-        for f in watch:
-            sel.register(f, selectors.EVENT_READ, None)
-        try:
-            deadline = time.monotonic() + timeout_s
-            while True:
-                ready = False
-                for key, _ in sel.select(max(0.0, deadline - time.monotonic())):
-                    if key.data is None:
-                        ready = True
-                    else:
-                        key.data()
-                if ready:
-                    return True
-                if time.monotonic() >= deadline:
-                    return False
-        finally:
-            for f in watch:
-                sel.unregister(f)
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            ready = bool(wait(watch, max(0.0, min(left, SERVE_PERIOD_S))))
+            for key, _ in sel.select(0):
+                key.data()
+            if ready:
+                return True
+            if time.monotonic() >= deadline:
+                return False
 
     @staticmethod
     def _spawn(spec: GroupSpec, peers: Sequence[socket.socket]) -> _Worker:
