@@ -271,10 +271,15 @@ class ClosedLoop:
                                     trim_throttle=g.throttle_trim)  # fmt: skip
         self.service = GuidanceService(self.config, self.links, self.adapter,
                                        clock=lambda: self.time_s)  # fmt: skip
+        #: Steps of the next advance, to start at the tick's last send (run() arms it), and
+        #: of the advance so started (the aircraft in workers only).
+        self._next_steps: int | None = None
+        self._started_steps: int | None = None
         if self._workers is not None:  # decode telemetry while the aircraft step
             self._workers.serve_while_waiting(
                 {fd: functools.partial(self.links.prefetch, k)
                  for fd, k in self.links.datagram_sockets().items()})  # fmt: skip
+            self.service.after_sends = self._start_next
         self.recorder = FlightRecorder(self.config.informed, waypoints, opts.record_every)
         self.tick_compute_s: list[float] = []  # state estimate, law and setpoints
         self.tick_total_s: list[float] = []  # also reading and decoding all telemetry, sending
@@ -319,6 +324,12 @@ class ClosedLoop:
         """Fly the aircraft for ``seconds`` with their endpoints serviced as in flight-sim."""
         steps = max(1, round(seconds / self.dt_s))
         if self._workers is not None:
+            if self._started_steps is not None:  # under way since the last tick's sends
+                started, self._started_steps = self._started_steps, None
+                self._workers.finish()
+                self._steps += started
+                if started == steps:
+                    return
             self._workers.advance(steps, self.cut)
             self._steps += steps
             return
@@ -342,11 +353,29 @@ class ClosedLoop:
     ) -> None:
         period = 1.0 / self.opts.rate_hz
         t_end = self.time_s + duration_s
-        while self.time_s < t_end - 1e-9:
-            self.advance(period)
-            rec = self.tick()
-            if on_tick is not None:
-                on_tick(self, rec)
+        try:
+            while self.time_s < t_end - 1e-9:
+                self.advance(period)
+                if on_tick is None and self.time_s < t_end - 1e-9:
+                    # another period follows, and nothing can change between this tick and
+                    # it: the aircraft in workers may fly it as soon as the tick's last
+                    # datagram is out, while the tick finishes its record
+                    self._next_steps = max(1, round(period / self.dt_s))
+                rec = self.tick()
+                if on_tick is not None:
+                    on_tick(self, rec)
+        finally:
+            self._next_steps = None
+            if self._started_steps is not None and not (
+                self._workers is not None and self._workers.failed
+            ):  # e.g. the tick raised after its sends: the aircraft end the period they began
+                self.advance(self._started_steps * self.dt_s)
+
+    def _start_next(self) -> None:
+        """The service's tick sent its last datagram: start the advance run() armed."""
+        if self._next_steps is not None and self._workers is not None:
+            self._workers.start(self._next_steps, self.cut)
+            self._started_steps, self._next_steps = self._next_steps, None
 
     def close(self) -> None:
         try:

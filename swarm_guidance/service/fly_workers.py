@@ -42,7 +42,7 @@ import traceback
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, fields, is_dataclass, replace
 from multiprocessing.connection import Connection, wait
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn
 
 import numpy as np
 
@@ -436,26 +436,41 @@ class AircraftWorkers:
     def advance(self, steps: int, cut: Iterable[int]) -> None:
         """Every child flies ``steps`` FDM steps (``AircraftGroup.advance``) at once; returns
         when all are done. ``cut``: the swarm's aircraft indices whose link is cut."""
+        self.start(steps, cut)
+        self.finish()
+
+    def start(self, steps: int, cut: Iterable[int]) -> None:
+        """:meth:`advance` without waiting: the children fly while the caller goes on, until
+        :meth:`finish`."""
         cmd = ("advance", int(steps), frozenset(cut))
         sent = 0
         try:
             for w in self._workers:
                 self._send(w, *cmd)
                 sent += 1
-            for w in self._workers:
-                self._answer(w, "done", ADVANCE_TIMEOUT_S)
         except (AircraftProcessError, OSError) as e:
-            self.failed = True
-            culprit = self._culprit()
-            if culprit is None:
-                raise
-            raise culprit from e
+            self._failed(e)
         except BaseException:
             # interrupted (Ctrl-C) with the command sent to some children only: they wait on
             # the others at their next agreement, so the flight cannot go on
             if 0 < sent < len(self._workers):
                 self.failed = True
             raise
+
+    def finish(self) -> None:
+        """Wait until every child is done with the steps :meth:`start` gave it."""
+        try:
+            for w in self._workers:
+                self._answer(w, "done", ADVANCE_TIMEOUT_S)
+        except (AircraftProcessError, OSError) as e:
+            self._failed(e)
+
+    def _failed(self, e: Exception) -> NoReturn:
+        self.failed = True
+        culprit = self._culprit()
+        if culprit is None:
+            raise e
+        raise culprit from e
 
     def _culprit(self) -> AircraftProcessError | None:
         """After a failed advance, the child that caused it, if it can be told within a

@@ -426,6 +426,9 @@ class GuidanceService:
         self._last_heartbeat = -math.inf
         self._streams: dict[int, StreamState] = {}
         self.last_record: TickRecord | None = None
+        #: Called in each tick once it has sent all it sends (``fly`` starts its aircraft's
+        #: next period there while the tick finishes its record).
+        self.after_sends: Callable[[], None] | None = None
         self.waypoint_times: list[float] = [math.nan] * config.waypoints_m.shape[0]
         self._ref = config.origin
         self._frame = LocalFrame(config.origin)  # geodetic -> ENU about the origin
@@ -755,6 +758,8 @@ class GuidanceService:
                 mine_tracks, sp, mine, air, sub.R[:, 2], now
             )
         compute = (send_start if act.size else time.perf_counter()) - t_compute
+        if self.after_sends is not None:
+            self.after_sends()  # the tick sends nothing more
         vcs = [self.control.of(s) for s in ids]
         rec = TickRecord(
             compute_s=compute, t=now, ids=ids, active=active, commanded=commanded, state=state,

@@ -80,6 +80,37 @@ def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs
     assert differences(here.recorder.rows[:3], there.recorder.rows[1:4]) != []  # it can see
 
 
+def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing():
+    """With nothing to run between ticks, the workers start each period once the tick has
+    sent its setpoints, while it finishes its record: every period but the last, and the
+    records and aircraft states are those of the aircraft in-process."""
+    sc = load_scenario(THESIS / "3d-run1.toml")
+    out = []
+    for processes in (0, 2):
+        loop = ClosedLoop(sc, FlyOptions(base_port=30760, tlog=False,
+                                         aircraft_processes=processes))  # fmt: skip
+        early = []
+        if processes:
+            start = loop._start_next
+
+            def counted(start=start, early=early, lp=loop):
+                before = lp._started_steps
+                start()
+                early.append(before is None and lp._started_steps is not None)
+
+            loop.service.after_sends = counted
+        try:
+            loop.run(3.0)
+            out.append((loop.recorder.rows, loop.aircraft_state(), loop.ticks, early))
+        finally:
+            loop.close()
+    (rows0, state0, ticks, _), (rows1, state1, ticks1, early) = out
+    assert ticks == ticks1 == 60
+    assert sum(early) == len(early) - 1 >= 50  # the last tick has no period after it
+    assert differences(rows0, rows1) == []
+    assert differences(state0, state1) == []
+
+
 @pytest.mark.parametrize("start", ["circling", "tangent"])
 def test_the_aircraft_start_where_they_start_in_process(start):
     """Each child places its rows of the swarm's start: the same state as in-process before
