@@ -286,10 +286,12 @@ class MavLinks:
             mav.MAV_TYPE_ONBOARD_CONTROLLER, mav.MAV_AUTOPILOT_INVALID, 0, 0,
             mav.MAV_STATE_ACTIVE, 3))  # fmt: skip
 
-    def request_streams(self, target_system: int, rate_hz: float) -> None:
+    def request_streams(self, target_system: int, rate_hz: float, groups: bool = True) -> None:
         """Ask a vehicle for the telemetry the service uses and nothing else: position at
-        ``rate_hz``, airspeed and attitude at up to 10 Hz (SET_MESSAGE_INTERVAL, and the
-        matching REQUEST_DATA_STREAM groups for autopilots that only know those)."""
+        ``rate_hz``, airspeed and attitude at up to 10 Hz, by SET_MESSAGE_INTERVAL, and
+        (``groups``) by the matching REQUEST_DATA_STREAM groups for autopilots that only know
+        those. A group brings every message in it (ArduPlane's EXTRA1 is attitude and seven
+        others), so the service asks for groups only when the intervals did not do."""
         slow = min(rate_hz, 10.0)
         for msg_id, hz in ((mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz),
                            (mav.MAVLINK_MSG_ID_VFR_HUD, slow),
@@ -297,6 +299,12 @@ class MavLinks:
             self.send(mav.MAVLink_command_long_message(
                 target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id),
                 float(int(1e6 / hz)), 0, 0, 0, 0, 0), target_system)  # fmt: skip
+        if groups:
+            self.request_stream_groups(target_system, rate_hz)
+
+    def request_stream_groups(self, target_system: int, rate_hz: float) -> None:
+        """The REQUEST_DATA_STREAM groups of :meth:`request_streams`."""
+        slow = min(rate_hz, 10.0)
         for stream, hz in ((mav.MAV_DATA_STREAM_POSITION, rate_hz),
                            (mav.MAV_DATA_STREAM_EXTRA1, slow),
                            (mav.MAV_DATA_STREAM_EXTRA2, slow)):  # fmt: skip

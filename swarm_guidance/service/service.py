@@ -296,6 +296,8 @@ class ServiceCounters:
     lost_to_pilot: int = 0
 
 
+CMD_SET_MESSAGE_INTERVAL = 511
+
 #: Telemetry streams: the position rate must reach this share of the asked rate over the
 #: confirmation window; requests are repeated from STREAM_RETRY_S, backing off to at most
 #: STREAM_RETRY_MAX_S; after STREAM_WARN_TRIES the operator is told.
@@ -314,6 +316,9 @@ class StreamState:
     tries: int = 0
     confirmed: bool = False
     confirmed_s: float = -math.inf
+    #: Ask for the REQUEST_DATA_STREAM groups too: the message intervals alone did not bring
+    #: the position rate at the first try, or were refused.
+    groups: bool = False
 
 
 #: Upper bounds of a MAVLink 2 frame: header 10, checksum 2, signature 13 bytes.
@@ -542,6 +547,11 @@ class GuidanceService:
             if command != CMD_DO_SET_MODE:
                 self.control.note(now, sid, "ack", f"command {COMMAND_NAMES.get(command, command)}"
                                   f" refused: {RESULT_NAMES.get(result, result)}")  # fmt: skip
+        if command == CMD_SET_MESSAGE_INTERVAL and result not in (ACCEPTED, IN_PROGRESS):
+            st = self._streams.get(sid)
+            if st is not None and not st.groups:  # it knows no intervals: ask for the groups
+                st.groups = True
+                self.links.request_stream_groups(sid, self.config.stream_rate_hz)
         self.control.ack(sid, command, result, now)
         self.adapter.on_ack(sid, command, result)
 
@@ -604,7 +614,10 @@ class GuidanceService:
         backoff = min(STREAM_RETRY_S * (1.5**st.tries), STREAM_RETRY_MAX_S)
         if now - st.requested_s < backoff:
             return
-        self.links.request_streams(tr.system_id, want)
+        # the message intervals first (exactly the messages used); the groups as well from
+        # the second try, for an autopilot that knows only those
+        st.groups = st.groups or st.tries > 0
+        self.links.request_streams(tr.system_id, want, groups=st.groups)
         st.requested_s, st.tries = now, st.tries + 1
         if st.tries == STREAM_WARN_TRIES:
             self.control.note(now, tr.system_id, "streams",
