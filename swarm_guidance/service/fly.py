@@ -275,9 +275,11 @@ class ClosedLoop:
         #: of the advance so started (the aircraft in workers only).
         self._next_steps: int | None = None
         self._started_steps: int | None = None
-        if self._workers is not None:  # decode telemetry while the aircraft step
+        #: The time the aircraft in workers are flying to (the next tick's).
+        self._upcoming_s = 0.0
+        if self._workers is not None:  # take in telemetry while the aircraft step
             self._workers.serve_while_waiting(
-                {fd: functools.partial(self.links.prefetch, k)
+                {fd: functools.partial(self._prefetch, k)
                  for fd, k in self.links.datagram_sockets().items()})  # fmt: skip
             self.service.after_sends = self._start_next
         self.recorder = FlightRecorder(self.config.informed, waypoints, opts.record_every)
@@ -330,6 +332,7 @@ class ClosedLoop:
                 self._steps += started
                 if started == steps:
                     return
+            self._upcoming_s = (self._steps + steps) * self.dt_s  # time_s once done
             self._workers.advance(steps, self.cut)
             self._steps += steps
             return
@@ -374,8 +377,12 @@ class ClosedLoop:
     def _start_next(self) -> None:
         """The service's tick sent its last datagram: start the advance run() armed."""
         if self._next_steps is not None and self._workers is not None:
+            self._upcoming_s = (self._steps + self._next_steps) * self.dt_s
             self._workers.start(self._next_steps, self.cut)
             self._started_steps, self._next_steps = self._next_steps, None
+
+    def _prefetch(self, k: int) -> None:
+        self.service.prefetch(k, self._upcoming_s)
 
     def close(self) -> None:
         try:

@@ -168,6 +168,9 @@ class MavLinks:
         self._decoders = [DatagramDecoder(c.mav) for c in self.conns]
         #: Per link, messages :meth:`prefetch` decoded that :meth:`poll` has not taken yet.
         self._early: list[list[Any]] = [[] for _ in self.conns]
+        #: Per link, how many of those the prefetch's handler has handled (-1 - that many
+        #: once it stopped short: it is given nothing more until the poll).
+        self._handled: list[int] = [0 for _ in self.conns]
         self.names = list(connections)
         self.route: dict[int, int] = {}
         self.counters = LinkCounters()
@@ -185,7 +188,12 @@ class MavLinks:
                 early = self._early[k]
                 if early:
                     self._early[k] = []
-                    for msg in early:
+                    done = self._handled[k]
+                    done = done if done >= 0 else -done - 1
+                    self._handled[k] = 0
+                    for msg in early[:done]:  # handled already: counted and logged only
+                        self._take(k, msg, [])
+                    for msg in early[done:]:
                         self._take(k, msg, out)
                 self._poll_datagrams(k, conn, out)
             else:
@@ -198,13 +206,22 @@ class MavLinks:
         return {conn.port.fileno(): k for k, conn in enumerate(self.conns)
                 if isinstance(conn, mavutil.mavudp)}  # fmt: skip
 
-    def prefetch(self, k: int) -> None:
+    def prefetch(self, k: int, handle: Callable[[list[Any]], int] | None = None) -> None:
         """Read and decode what waits on datagram link ``k`` now, to be taken by the next
         :meth:`poll` in the same order: decoding is the bulk of a poll, and this does it while
-        the caller would wait anyway (``fly``'s parent while its aircraft step). What the
-        service sees is unchanged: it handles the messages at its tick, link by link in arrival
-        order (socket and decode errors are counted here, at once)."""
-        self._poll_datagrams(k, self.conns[k], self._early[k], take=False)
+        the caller would wait anyway (``fly``'s parent while its aircraft step). Socket and
+        decode errors are counted here, at once; everything else when :meth:`poll` takes them.
+
+        ``handle(msgs)`` may handle the link's messages not yet handled, in order: it returns
+        how many of the first it did, and once it stops short nothing more of this link is
+        given to it until the next :meth:`poll`, which returns only the messages not handled
+        (:meth:`GuidanceService.prefetch`)."""
+        early = self._early[k]
+        self._poll_datagrams(k, self.conns[k], early, take=False)
+        done = self._handled[k]
+        if handle is not None and done >= 0 and done < len(early):
+            n = handle(early[done:])
+            self._handled[k] = done + n if done + n == len(early) else -(done + n) - 1
 
     def _poll_datagrams(self, k: int, conn: Any, out: list[Any], take: bool = True) -> None:
         # A datagram holds whole frames: parse each one alone and forget its leftovers, so a

@@ -53,7 +53,12 @@ from swarm_guidance.service.setpoints import (
     compute_setpoints,
     integrate_altitude,
 )
-from swarm_guidance.service.telemetry import LocalFrame, PositionFix, VehicleTrack
+from swarm_guidance.service.telemetry import (
+    REBOOT_BACKSTEP_S,
+    LocalFrame,
+    PositionFix,
+    VehicleTrack,
+)
 from swarm_guidance.simulate import Obstacles
 from swarm_guidance.state import SwarmState
 
@@ -297,6 +302,10 @@ class ServiceCounters:
 
 
 CMD_SET_MESSAGE_INTERVAL = 511
+#: Messages that update only their own vehicle's track when it is tracked already, and those
+#: the service handles but in the tick's order (GuidanceService.prefetch).
+_TRACK_KINDS = frozenset({"GLOBAL_POSITION_INT", "VFR_HUD", "ATTITUDE"})
+_WAIT_FOR_TICK = frozenset({"HEARTBEAT", "COMMAND_ACK", "STATUSTEXT"})
 
 #: Telemetry streams: the position rate must reach this share of the asked rate over the
 #: confirmation window; requests are repeated from STREAM_RETRY_S, backing off to at most
@@ -562,6 +571,45 @@ class GuidanceService:
         for m, enu in zip(msgs, fixes, strict=True):
             self.handle(m, now, enu)
         return len(msgs)
+
+    def prefetch(self, k: int, now: float) -> None:
+        """Decode what waits on link ``k`` now (:meth:`MavLinks.prefetch`) and handle, as the
+        next tick's :meth:`poll` would at ``now``, the leading messages that touch only their
+        own vehicle's track: position, airspeed and attitude of a vehicle already tracked (and
+        messages the service does not use). The first other message (a HEARTBEAT, an ACK, a
+        STATUSTEXT, a vehicle not tracked yet, a fix that would mean a reboot) and everything
+        after it on that link wait for the tick, so each vehicle's messages are handled in
+        the order they arrived and everything that orders events across vehicles happens at
+        the tick as before: the records are the same. ``fly`` calls this while its aircraft
+        step in worker processes, ``now`` being the time they step to."""
+        self.links.prefetch(k, lambda msgs: self._handle_early(msgs, now))
+
+    def _handle_early(self, msgs: list[Any], now: float) -> int:
+        if self._fix_observer is not None:
+            return 0
+        last: dict[int, float] = {}  # the latest vehicle time seen of each vehicle, s
+        n = 0
+        for m in msgs:
+            kind = m.get_type()
+            if kind in _WAIT_FOR_TICK:
+                break
+            if kind in _TRACK_KINDS:
+                tr = self.tracks.get(m.get_srcSystem())
+                if tr is None:
+                    break
+                if kind == "GLOBAL_POSITION_INT":
+                    sid, t = m.get_srcSystem(), m.time_boot_ms * 1e-3
+                    before = last.get(sid, tr.fix.vehicle_time_s if tr.fix is not None else None)
+                    if before is not None and t < before - REBOOT_BACKSTEP_S:
+                        break  # a reboot: the tick handles it, in order with the others
+                    last[sid] = t if before is None else max(before, t)
+            n += 1
+        if n:
+            first = msgs[:n]
+            for m, enu in zip(first, self._local_positions(first), strict=True):
+                if m.get_type() != "BAD_DATA":  # poll drops those, counted
+                    self.handle(m, now, enu)
+        return n
 
     def _local_positions(self, msgs: Sequence[Any]) -> list[tuple[float, float, float] | None]:
         """The local ENU position of every GLOBAL_POSITION_INT in ``msgs`` (None for the

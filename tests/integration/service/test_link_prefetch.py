@@ -90,3 +90,59 @@ def test_prefetched_messages_are_polled_as_if_read_at_once() -> None:
     finally:
         early[0].close()
         late[0].close()
+
+
+def _service():
+    from pathlib import Path
+
+    import numpy as np
+
+    from swarm_guidance.scenario import load_scenario
+    from swarm_guidance.service.adapters import make_adapter
+    from swarm_guidance.service.service import GuidanceService, ServiceConfig
+
+    thesis = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
+    sc = load_scenario(thesis / "3d-run1.toml")
+    cfg = ServiceConfig(params=sc.params, waypoints_m=np.array([[0.0, 600.0, 120.0]]),
+                        origin=(-35.363261, 149.165230, 584.0), informed=frozenset({1}),
+                        vehicles=(1, 2))  # fmt: skip
+    links = MavLinks(["udpin:127.0.0.1:0"])
+    return GuidanceService(cfg, links, make_adapter("ardupilot", "tecs"), lambda: 100.0), links
+
+
+def _msgs(sid: int, boot_ms: int, *kinds: str) -> list[Any]:
+    tx = mavlink2.MAVLink(None, srcSystem=sid, srcComponent=1)
+    out = []
+    for kind in kinds:
+        m = {"gpi": lambda: tx.global_position_int_encode(boot_ms, -353632610, 1491652300,
+                                                          684000, 100000, 1500, 0, 0, 0),
+             "att": lambda: tx.attitude_encode(boot_ms, 0.2, 0.0, 1.0, 0.0, 0.0, 0.0),
+             "hb": lambda: tx.heartbeat_encode(1, 3, 1 | 128, 15, 4)}[kind]()  # fmt: skip
+        m.pack(tx)  # the header, as a received message has it
+        out.append(m)
+    return out
+
+
+def test_early_handling_stops_where_the_tick_must_handle_the_rest():
+    """GuidanceService.prefetch's handler takes position and attitude of a tracked vehicle,
+    and stops at a HEARTBEAT, at a vehicle not tracked yet and at a fix that means a reboot."""
+    service, links = _service()
+    try:
+        for m in _msgs(1, 60_000, "hb", "gpi"):  # vehicle 1 tracked, its clock at 60 s
+            service.handle(m, 100.0)
+        tr = service.tracks[1]
+        assert tr.fix is not None
+        msgs = _msgs(1, 60_100, "gpi", "att", "hb", "gpi")
+        assert service._handle_early(msgs, 100.1) == 2
+        assert tr.fix.vehicle_time_s == 60.1
+        assert tr.roll_rad == pytest.approx(0.2)
+        assert service._handle_early(_msgs(2, 1_000, "gpi"), 100.1) == 0  # not tracked
+        assert 2 not in service.tracks
+        assert service._handle_early(_msgs(1, 50_000, "gpi"), 100.1) == 0  # 10 s back: reboot
+        assert tr.fix.vehicle_time_s == 60.1
+        assert tr.counters.reboots == 0
+        # within one call: a fix 10 s behind one handled before it also stops
+        two = _msgs(1, 70_000, "gpi") + _msgs(1, 60_200, "gpi")
+        assert service._handle_early(two, 100.2) == 1
+    finally:
+        links.close()
