@@ -11,6 +11,7 @@ at all, the floor of any flown run).
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import time
 import timeit
@@ -152,10 +153,13 @@ def _cpu_s(pid: int) -> float:
     return (int(ticks[11]) + int(ticks[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _split_flight(n: int, warm_s: float, seconds: float, processes: int) -> dict[str, Any]:
+def _split_flight(n: int, warm_s: float, seconds: float, processes: int,
+                  split: bool = True) -> dict[str, Any]:  # fmt: skip
     """The flight of :func:`_flight` with the aircraft in ``processes`` worker processes (0:
     in this one), timed apart: the aircraft's advance (the parent waiting on its children)
-    and the service's tick. Also returns the measured seconds' records and final states."""
+    and the service's tick; or (``split=False``) flown as ``fly`` flies it
+    (``ClosedLoop.run``, where workers start a period at the tick's last send), timed whole.
+    Also returns the measured seconds' records and final states."""
     from swarm_guidance.service.fly import ClosedLoop
 
     sc, offset = _scenario(n)
@@ -168,15 +172,19 @@ def _split_flight(n: int, warm_s: float, seconds: float, processes: int) -> dict
         pids = loop.aircraft_pids
         sim0, wall0, cpu0 = loop.time_s, time.perf_counter(), time.process_time()
         kids0 = [_cpu_s(p) for p in pids]
-        advance_s = tick_s = 0.0
-        t_end = sim0 + seconds
-        while loop.time_s < t_end - 1e-9:  # ClosedLoop.run, timed in two parts
-            t0 = time.perf_counter()
-            loop.advance(period)
-            t1 = time.perf_counter()
-            loop.tick()
-            advance_s += t1 - t0
-            tick_s += time.perf_counter() - t1
+        advance_s = tick_s = math.nan
+        if split:
+            advance_s = tick_s = 0.0
+            t_end = sim0 + seconds
+            while loop.time_s < t_end - 1e-9:  # ClosedLoop.run, timed in two parts
+                t0 = time.perf_counter()
+                loop.advance(period)
+                t1 = time.perf_counter()
+                loop.tick()
+                advance_s += t1 - t0
+                tick_s += time.perf_counter() - t1
+        else:
+            loop.run(seconds)
         wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
         kids = [_cpu_s(p) - c for p, c in zip(pids, kids0, strict=True)]
         sim = loop.time_s - sim0
@@ -203,10 +211,13 @@ def case_fly_processes(n: int, seconds: float, warm_s: float = 3.0, processes: i
     each is reported; the machine is shared): real-time factors, CPU, where the wall time
     goes (the aircraft's advance against the service's tick), and whether the records of
     every pair of flights are identical."""
-    theres, heres = [], []
+    theres, heres, splits = [], [], []
     for _ in range(rounds):
-        theres.append(_split_flight(n, warm_s, seconds, processes))
+        theres.append(_split_flight(n, warm_s, seconds, processes, split=False))
         heres.append(_split_flight(n, warm_s, seconds, 0))
+    # where a period's time goes with the aircraft in workers: advance and tick timed apart
+    # (each period then starts after its tick, not at the tick's last send)
+    splits.append(_split_flight(n, warm_s, seconds, processes))
     there = min(theres, key=lambda f: f["wall_s"])
     here = min(heres, key=lambda f: f["wall_s"])
     target = 10.0 if n <= 45 else 1.0
@@ -224,16 +235,21 @@ def case_fly_processes(n: int, seconds: float, warm_s: float = 3.0, processes: i
     r.extra["real_time_cpu_in_process"] = round(here["sim_s"] / here["cpu_s"], 2)
     # lock-step on free cores: the parent's tick, then the slowest child's advance
     r.extra["real_time_lock_step_bound"] = round(sim / (there["cpu_s"] + max(kids)), 2)
-    # how many cores the children had while the parent waited on them (2 if the machine's
-    # two were free; other work on a shared machine takes its share)
-    r.extra["children_cores_used"] = round(sum(kids) / there["advance_s"], 2)
+    # on two cores nothing can beat all the CPU time shared out evenly
+    r.extra["real_time_cpu_bound_2_cores"] = round(2 * sim / (there["cpu_s"] + sum(kids)), 2)
     r.extra["parent_cpu_ms_per_period"] = round(there["cpu_s"] / periods * 1e3, 2)
     r.extra["children_cpu_ms_per_period"] = [round(k / periods * 1e3, 2) for k in kids]
-    for key, fl in (("", there), ("_in_process", here)):
+    sp = splits[0]
+    # how many cores the children had while the parent waited on them (2 if the machine's
+    # two were free; other work on a shared machine takes its share)
+    r.extra["children_cores_used"] = round(sum(sp["children_cpu_s"]) / sp["advance_s"], 2)
+    r.extra["real_time_advance_then_tick"] = round(sp["sim_s"] / sp["wall_s"], 2)
+    for key, fl in (("", sp), ("_in_process", here)):
         k = len(fl["rows"])
         r.extra[f"aircraft_ms_per_period{key}"] = round(fl["advance_s"] / k * 1e3, 2)
         r.extra[f"service_ms_per_period{key}"] = round(fl["tick_s"] / k * 1e3, 2)
-    r.extra["records_identical"] = all(_same_records(a, b) for a in theres for b in heres)
+    r.extra["records_identical"] = all(_same_records(a, b)
+                                       for a in theres + splits for b in heres)  # fmt: skip
     r.extra["ticks_compared"] = periods
     return r
 

@@ -604,11 +604,9 @@ class GuidanceService:
                         break  # a reboot: the tick handles it, in order with the others
                     last[sid] = t if before is None else max(before, t)
             n += 1
-        if n:
-            first = msgs[:n]
-            for m, enu in zip(first, self._local_positions(first), strict=True):
-                if m.get_type() != "BAD_DATA":  # poll drops those, counted
-                    self.handle(m, now, enu)
+        for m in msgs[:n]:  # a few at a time: each fix converted alone (the same numbers)
+            if m.get_type() != "BAD_DATA":  # poll drops those, counted
+                self.handle(m, now)
         return n
 
     def _local_positions(self, msgs: Sequence[Any]) -> list[tuple[float, float, float] | None]:
