@@ -10,9 +10,13 @@ keeps ``base_port + 10 i``, its ground-station port and system id ``i + 1``.
 
 The parent keeps the service and the clock. Per control period it tells every child to
 advance (:class:`AircraftWorkers`), the children step in parallel, and it waits until all
-report done before the service's tick. The service reads its sockets only at its tick and an
-aircraft reads its own only between steps, so every socket sees the same datagrams in the same
-order as in-process, and the records are the same bit for bit.
+report done before the service's tick. The service sends only at its tick and an aircraft
+reads its sockets only between steps, so every socket sees the same datagrams in the same
+order as in-process, and the records are the same bit for bit. While it waits the parent
+takes in the telemetry already there (decoded, and handled where a message touches only its
+own vehicle's track: ``GuidanceService.prefetch``), as its tick would at the time the
+children fly to; and within ``ClosedLoop.run`` a period starts as soon as the tick has sent
+its last datagram (``AircraftWorkers.start``), while the tick finishes its record.
 
 Aircraft ``k..m`` of a small :class:`~flight_sim.sim.FlightSim` compute what they compute in
 the swarm's: each has its own JSBSim FDM and its own rows of every array, and nothing draws
@@ -341,9 +345,10 @@ class AircraftWorkers:
 
     def serve_while_waiting(self, readers: dict[int, Callable[[], None]]) -> None:
         """While the parent waits on its children to advance, call ``readers[fd]`` whenever
-        file descriptor ``fd`` is readable: the service decodes the telemetry the aircraft
-        send while they still step (:meth:`~swarm_guidance.service.link.MavLinks.prefetch`)
-        instead of all of it at its tick, on a core that would otherwise wait."""
+        file descriptor ``fd`` is readable: the service takes in the telemetry the aircraft
+        send while they still step
+        (:meth:`~swarm_guidance.service.service.GuidanceService.prefetch`) instead of all of
+        it at its tick, on a core that would otherwise wait."""
         if self._selector is None:
             self._selector = selectors.DefaultSelector()
         for fd, read in readers.items():
