@@ -391,9 +391,10 @@ class Autopilot:
         sim, i = self.sim, self.index
         now = sim.time_s if now_s is None else now_s
         g = sim.gains
-        lim = np.radians(self.params["ROLL_LIMIT_DEG"])
+        # math's radians and min/max give np.radians' and np.clip's doubles for a scalar
+        lim = math.radians(self.params["ROLL_LIMIT_DEG"])
         sim.set_bank_limit(i, lim)
-        cruise = float(np.clip(self.params["AIRSPEED_CRUISE"], g.v_min_mps, g.v_max_mps))
+        cruise = min(max(float(self.params["AIRSPEED_CRUISE"]), g.v_min_mps), g.v_max_mps)
         if self.mode == MANUAL:
             # No RC in simulation: sticks centred, which we fly as wings level at trim pitch
             # and trim throttle.
@@ -427,7 +428,7 @@ class Autopilot:
     def _apply_guided(self, now: float, cruise: float, lim: float) -> None:
         sim, i = self.sim, self.index
         if self.roll.active(now):
-            sim.set_bank(i, float(np.clip(self.roll.value, -lim, lim)))
+            sim.set_bank(i, min(max(float(self.roll.value), -lim), lim))
         elif self.guided_heading is not None:
             course, bank_lim = self.guided_heading
             sim.set_course(i, course, min(bank_lim, lim))
@@ -438,7 +439,7 @@ class Autopilot:
         else:
             sim.set_altitude(i, self.guided_up_m)
         if self.throttle.active(now):
-            sim.set_throttle(i, float(np.clip(self.throttle.value, 0.0, 1.0)))
+            sim.set_throttle(i, min(max(float(self.throttle.value), 0.0), 1.0))
         elif self.guided_speed is not None:
             sim.set_airspeed(i, self.guided_speed[0], self.guided_speed[1])
         else:
@@ -591,10 +592,11 @@ class Autopilot:
         """
         if self.mode != GUIDED:
             return False
-        if not all(math.isfinite(v) for v in (*q, thrust)):
+        w, x, y, z = q
+        fin = math.isfinite
+        if not (fin(w) and fin(x) and fin(y) and fin(z) and fin(thrust)):
             self.counters.refused_setpoints += 1
             return False
-        w, x, y, z = q
         norm = math.sqrt(w * w + x * x + y * y + z * z)
         if norm < 1e-6:
             self.counters.refused_setpoints += 1
@@ -849,11 +851,11 @@ class PX4Autopilot(Autopilot):
         sim, i = self.sim, self.index
         sim.set_rudder_override(i, math.nan)
         if self.roll.last_s > -math.inf:
-            sim.set_bank(i, float(np.clip(self.roll.value, -lim, lim)))
+            sim.set_bank(i, min(max(float(self.roll.value), -lim), lim))
         if self.pitch.last_s > -math.inf:
             sim.set_pitch(i, self.pitch.value)
         if self.throttle.last_s > -math.inf:
-            sim.set_throttle(i, float(np.clip(self.throttle.value, 0.0, 1.0)))
+            sim.set_throttle(i, min(max(float(self.throttle.value), 0.0), 1.0))
 
     def tick(self, now_s: float) -> None:
         """The offboard-loss failsafe; otherwise as the base (crash, AUTO's progress)."""

@@ -374,6 +374,14 @@ class FlightSim:
 
     def set_pitch(self, index: Index, pitch_rad: ArrayLike) -> None:
         """Hold pitch attitude ``pitch_rad`` (positive nose up), within the aircraft's limits."""
+        k = self._one(index, pitch_rad)
+        if k is not None:
+            g = self.gains
+            p_k = float(pitch_rad)  # type: ignore[arg-type]
+            self.pitch_cmd_rad[k] = min(max(p_k, g.pitch_min_rad), g.pitch_max_rad)
+            self.vertical_mode[k] = PITCH
+            self._cmd = None
+            return
         i = self._idx(index)
         p = _finite("pitch_rad", pitch_rad)
         self.pitch_cmd_rad[i] = control.clip(p, self.gains.pitch_min_rad, self.gains.pitch_max_rad)
@@ -403,6 +411,12 @@ class FlightSim:
 
     def set_throttle(self, index: Index, throttle: ArrayLike) -> None:
         """Fixed throttle in [0, 1]."""
+        k = self._one(index, throttle)
+        if k is not None:
+            self.throttle_cmd[k] = min(max(float(throttle), 0.0), 1.0)  # type: ignore[arg-type]
+            self.speed_mode[k] = THROTTLE
+            self._cmd = None
+            return
         i = self._idx(index)
         self.throttle_cmd[i] = control.clip(_finite("throttle", throttle), 0.0, 1.0)
         self.speed_mode[i] = THROTTLE
