@@ -564,10 +564,11 @@ class Autopilot:
                 self._say("Crash: disarming", SEVERITY_EMERGENCY)
             return
         if self.mode == GUIDED:
-            expired = any(
-                o.last_s > -math.inf and not o.active(now_s)
-                for o in (self.roll, self.pitch, self.yaw, self.throttle)
-            )
+            expired = False
+            for o in (self.roll, self.pitch, self.yaw, self.throttle):  # Override.active inline
+                if o.last_s > -math.inf and not now_s - o.last_s < OVERRIDE_TIMEOUT_S:
+                    expired = True
+                    break
             if expired:
                 for o in (self.roll, self.pitch, self.yaw, self.throttle):
                     if o.last_s > -math.inf and not o.active(now_s):

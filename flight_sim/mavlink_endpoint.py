@@ -30,6 +30,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
+from flight_sim import mavframe
 from flight_sim.autopilot import (
     ACCEPTED,
     AUTO,
@@ -45,9 +46,10 @@ from flight_sim.autopilot import (
     StatusText,
     as_int,
 )
+from flight_sim.streams import StreamSchedule
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
-from mission.mavwire import DatagramDecoder, frame
+from mission.mavwire import DatagramDecoder
 
 Address = tuple[str, int]
 _Replies = list[mission_protocol.ProtocolMessage]
@@ -136,10 +138,10 @@ reported healthy, as ArduPilot does while no fence is breached)."""
 
 
 class _Telemetry(NamedTuple):
-    """One aircraft's state in the units of the MAVLink fields (see ``_telemetry``)."""
+    """One aircraft's state in the units of the MAVLink fields (see :func:`_telemetry_rows`);
+    ``east_mps``/``north_mps`` for the ground speed and course, which are taken per message
+    with ``math`` (numpy's hypot and arctan2 differ from it in the last bit)."""
 
-    now_s: float
-    boot_ms: int
     lat: int
     lon: int
     alt_mm: int
@@ -147,12 +149,13 @@ class _Telemetry(NamedTuple):
     vn_cms: int
     ve_cms: int
     vd_cms: int
-    climb_mps: float
-    gs_mps: float
-    cog_cdeg: int
-    yaw_rad: float
     hdg_cdeg: int
     hdg_deg: int
+    throttle_pct: int
+    east_mps: float
+    north_mps: float
+    climb_mps: float
+    yaw_rad: float
     roll_rad: float
     pitch_rad: float
     p_rps: float
@@ -182,23 +185,14 @@ def signing_key(secret: str) -> bytes:
     return hashlib.sha256(text.encode()).digest()
 
 
-_ROWS: dict[int, tuple[Any, list[list[float]]]] = {}
+_I32 = 2**31 - 1
+# The integer fields of _Telemetry, as (lowest, highest) of their MAVLink field.
+_INT_RANGE = np.array(
+    [(-_I32 - 1, _I32)] * 4 + [(-32768, 32767)] * 3 + [(0, 35999), (0, 359), (0, 100)],
+    dtype=np.float64,
+).T.reshape(2, -1, 1)
 
-
-def _state_rows(sim: Any) -> list[list[float]]:
-    """Every aircraft's state as one row of Python floats (ENU velocity, yaw, lat, lon, alt,
-    ENU up, roll, pitch, p, q, r, airspeed, throttle), taken from ``sim.state()`` once per
-    simulated instant for all the aircraft's endpoints."""
-    st = sim.state()
-    cached = _ROWS.get(id(sim))
-    if cached is not None and cached[0] is st:
-        return cached[1]
-    rows: list[list[float]] = np.column_stack([
-        st.vel_enu_mps, st.yaw_rad, st.lat_deg, st.lon_deg, st.alt_m, st.pos_enu_m[:, 2],
-        st.roll_rad, st.pitch_rad, st.p_rps, st.q_rps, st.r_rps, st.airspeed_mps, st.throttle,
-    ]).tolist()  # fmt: skip
-    _ROWS[id(sim)] = (st, rows)
-    return rows
+_TABLES: dict[int, tuple[Any, list[_Telemetry]]] = {}
 
 
 def _ck(value: float, lo: int, hi: int) -> int:
@@ -207,6 +201,33 @@ def _ck(value: float, lo: int, hi: int) -> int:
         return 0
     r = round(value)
     return lo if r < lo else hi if r > hi else r
+
+
+def _telemetry_rows(sim: Any) -> list[_Telemetry]:
+    """Every aircraft's state (``sim.state()``) in MAVLink units, made once per simulated
+    instant for all the aircraft's endpoints: the integer fields for all aircraft at once
+    with numpy (rint rounds half to even as ``round`` does, and the products are those of
+    :func:`_ck`'s arguments), the floats as Python floats."""
+    st = sim.state()
+    cached = _TABLES.get(id(sim))
+    if cached is not None and cached[0] is st:
+        return cached[1]
+    e, n, u = st.vel_enu_mps.T
+    with np.errstate(all="ignore"):  # a diverged aircraft's non-finite values give 0
+        yaw_deg = np.degrees(st.yaw_rad) % 360.0
+        raw = np.rint(np.stack([
+            st.lat_deg * 1e7, st.lon_deg * 1e7, st.alt_m * 1000.0, st.pos_enu_m[:, 2] * 1000.0,
+            n * 100, e * 100, -u * 100, yaw_deg * 100, yaw_deg, st.throttle * 100.0,
+        ]))  # fmt: skip
+    ints = np.minimum(np.maximum(raw, _INT_RANGE[0]), _INT_RANGE[1])
+    ints[~np.isfinite(raw)] = 0.0
+    floats = np.stack([
+        e, n, u, st.yaw_rad, st.roll_rad, st.pitch_rad, st.p_rps, st.q_rps, st.r_rps,
+        st.airspeed_mps, st.alt_m, st.throttle,
+    ])  # fmt: skip
+    rows = list(map(_Telemetry, *ints.astype(np.int64).tolist(), *floats.tolist()))
+    _TABLES[id(sim)] = (st, rows)
+    return rows
 
 
 class SharedMission:
@@ -303,18 +324,17 @@ class MavlinkEndpoint:
             else ARDUPLANE_DEFAULT_RATE_HZ
         )
         rates = defaults if stream_rate_hz is None else dict.fromkeys(STREAMED, stream_rate_hz)
-        self.interval_s: dict[int, float] = {
-            m: 1.0 / rates[m] if rates[m] > 0 else math.inf for m in STREAMED
-        }
-        self.interval_s[HEARTBEAT] = 1.0
-        self.default_interval_s = dict(self.interval_s)
-        self._due_s: dict[int, float] = {m: 0.0 for m in self.interval_s}
+        intervals = {m: 1.0 / rates[m] if rates[m] > 0 else math.inf for m in STREAMED}
+        intervals[HEARTBEAT] = 1.0
+        self.default_interval_s = dict(intervals)
+        self.schedule = StreamSchedule(intervals)
+        self.interval_s = self.schedule.interval_s
+        """Each stream's interval, s (``math.inf``: off); read only (see ``schedule``)."""
         self.mission = SharedMission(autopilot) if mission is None else mission
         self._notices = autopilot.subscribe()
         self.received = 0
         self.sent = 0
         self._beat_mode: int | None = None  # the mode the last HEARTBEAT carried
-        self._tele: _Telemetry | None = None
         self._out = bytearray()
         self.last_error = ""
         """The last exception a handler raised on some input (counted, never propagated)."""
@@ -429,12 +449,12 @@ class MavlinkEndpoint:
             if msg_id not in self.interval_s or not math.isfinite(interval_us):
                 return DENIED
             if interval_us < 0:
-                self.interval_s[msg_id] = math.inf
+                interval = math.inf
             elif interval_us == 0:
-                self.interval_s[msg_id] = self.default_interval_s.get(msg_id, 0.1)
+                interval = self.default_interval_s.get(msg_id, 0.1)
             else:
-                self.interval_s[msg_id] = max(interval_us / 1e6, 0.005)
-            self._due_s[msg_id] = now_s
+                interval = max(interval_us / 1e6, 0.005)
+            self.schedule.set_interval(msg_id, interval, now_s)
             return ACCEPTED
         if cmd == mavlink.MAV_CMD_GET_HOME_POSITION or (
             cmd == mavlink.MAV_CMD_REQUEST_MESSAGE
@@ -483,11 +503,8 @@ class MavlinkEndpoint:
             return
         rate = float(msg.req_message_rate)
         for m in ids:
-            if not msg.start_stop or rate <= 0:
-                self.interval_s[m] = math.inf
-            else:
-                self.interval_s[m] = 1.0 / min(rate, 50.0)
-            self._due_s[m] = now_s
+            off = not msg.start_stop or rate <= 0
+            self.schedule.set_interval(m, math.inf if off else 1.0 / min(rate, 50.0), now_s)
 
     def _on_timesync(self, msg: Any, now_s: float) -> None:
         if msg.tc1 == 0:
@@ -578,13 +595,13 @@ class MavlinkEndpoint:
         self.mav.srcSystem = self.ap.system_id  # SYSID_THISMAV may be set over another link
         self._queue(msg.pack(self.mav))
 
-    def _send_fields(self, cls: Any, wire_values: tuple[Any, ...]) -> None:
-        """:meth:`send` of a ``cls`` message given by its field values in wire order, packed
-        without a message object (:func:`mission.mavwire.frame`: the same bytes)."""
+    def _send_frame(self, plan: mavframe.FramePlan, wire_values: tuple[Any, ...]) -> None:
+        """:meth:`send` of a message given by its field values in wire order, framed without
+        a message object (:class:`~flight_sim.mavframe.FramePlan`: the same bytes)."""
         if self.peer is None and not self.outs:
             return
         self.mav.srcSystem = self.ap.system_id
-        self._queue(frame(self.mav, cls, wire_values))
+        self._queue(plan.frame(self.mav, wire_values))
 
     def _queue(self, buf: bytes) -> None:
         self.mav.seq = (self.mav.seq + 1) % 256
@@ -622,12 +639,7 @@ class MavlinkEndpoint:
             # ArduPlane sends a HEARTBEAT on every link as soon as its mode changes
             # (Plane::set_mode), whoever changed it; the 1 Hz schedule goes on.
             self._send_stream(HEARTBEAT, now_s)
-        for msg_id, interval in self.interval_s.items():
-            if interval == math.inf or now_s < self._due_s[msg_id]:
-                continue
-            # Keep the mean rate though ticks fall between due times; skip if far behind.
-            due = self._due_s[msg_id] + interval
-            self._due_s[msg_id] = due if due > now_s - interval else now_s + interval
+        for msg_id in self.schedule.due(now_s):
             self._send_stream(msg_id, now_s)
 
     def _send_param(self, index: int) -> None:
@@ -687,73 +699,48 @@ class MavlinkEndpoint:
             status,
         )
 
-    def _telemetry(self, now_s: float) -> _Telemetry:
-        """This aircraft's state in MAVLink units, computed once per simulated instant."""
-        if self._tele is not None and self._tele.now_s == now_s:
-            return self._tele
-        (e, n, u, yaw, lat, lon, alt, up, roll, pitch, p, q, r, air, thr) = _state_rows(
-            self.ap.sim
-        )[self.ap.index]
-        gs = math.hypot(e, n)
-        yaw_deg = math.degrees(yaw) % 360.0
-        i32 = 2**31 - 1
-        self._tele = _Telemetry(
-            now_s=now_s,
-            boot_ms=_ck(now_s * 1000.0, 0, 2**32 - 1),
-            lat=_ck(lat * 1e7, -i32 - 1, i32),
-            lon=_ck(lon * 1e7, -i32 - 1, i32),
-            alt_mm=_ck(alt * 1000.0, -i32 - 1, i32),
-            rel_mm=_ck(up * 1000.0, -i32 - 1, i32),
-            vn_cms=_ck(n * 100, -32768, 32767),
-            ve_cms=_ck(e * 100, -32768, 32767),
-            vd_cms=_ck(-u * 100, -32768, 32767),
-            climb_mps=u,
-            gs_mps=gs,
-            cog_cdeg=_ck(math.degrees(math.atan2(e, n)) % 360.0 * 100, 0, 35999),
-            yaw_rad=yaw,
-            hdg_cdeg=_ck(yaw_deg * 100, 0, 35999),
-            hdg_deg=_ck(yaw_deg, 0, 359),
-            roll_rad=roll,
-            pitch_rad=pitch,
-            p_rps=p,
-            q_rps=q,
-            r_rps=r,
-            airspeed_mps=air,
-            alt_m=alt,
-            throttle=thr,
-        )
-        return self._tele
-
     def _send_stream(self, msg_id: int, now_s: float) -> None:
         if msg_id == HEARTBEAT:
             self._beat_mode = self.ap.mode
             self.send(self.heartbeat())
             return
-        t = self._telemetry(now_s)
+        t = _telemetry_rows(self.ap.sim)[self.ap.index]
+        boot_ms = _ck(now_s * 1000.0, 0, 2**32 - 1)
         m = self.mav
-        # the three streams the service asks for fast: packed from their fields in wire order
+        # the streams the service asks for fast: framed from their fields in wire order
         if msg_id == GLOBAL_POSITION_INT:
-            self._send_fields(
-                mavlink.MAVLink_global_position_int_message,
-                (t.boot_ms, t.lat, t.lon, t.alt_mm, t.rel_mm, t.vn_cms, t.ve_cms, t.vd_cms,
+            self._send_frame(
+                mavframe.GLOBAL_POSITION_INT,
+                (boot_ms, t.lat, t.lon, t.alt_mm, t.rel_mm, t.vn_cms, t.ve_cms, t.vd_cms,
                  t.hdg_cdeg),
             )  # fmt: skip
         elif msg_id == ATTITUDE:
-            self._send_fields(
-                mavlink.MAVLink_attitude_message,
-                (t.boot_ms, t.roll_rad, t.pitch_rad, t.yaw_rad, t.p_rps, t.q_rps, t.r_rps),
+            self._send_frame(
+                mavframe.ATTITUDE,
+                (boot_ms, t.roll_rad, t.pitch_rad, t.yaw_rad, t.p_rps, t.q_rps, t.r_rps),
             )
         elif msg_id == VFR_HUD:
-            self._send_fields(  # wire order: airspeed, groundspeed, alt, climb, heading, throttle
-                mavlink.MAVLink_vfr_hud_message,
-                (t.airspeed_mps, t.gs_mps, t.alt_m, t.climb_mps, t.hdg_deg,
-                 _ck(t.throttle * 100.0, 0, 100)),
+            self._send_frame(  # wire order: airspeed, groundspeed, alt, climb, heading, throttle
+                mavframe.VFR_HUD,
+                (t.airspeed_mps, math.hypot(t.east_mps, t.north_mps), t.alt_m, t.climb_mps,
+                 t.hdg_deg, t.throttle_pct),
             )  # fmt: skip
+        elif msg_id == ATTITUDE_TARGET:
+            roll_c, pitch_c = self.ap.sim.attitude_command()
+            i = self.ap.index
+            q = euler_to_quaternion(float(roll_c[i]), float(pitch_c[i]), t.yaw_rad)
+            # wire order: time, q, body rates, thrust, type_mask
+            self._send_frame(
+                mavframe.ATTITUDE_TARGET,
+                (boot_ms, q[0], q[1], q[2], q[3], 0.0, 0.0, 0.0, t.throttle, 0b00000111),
+            )
         elif msg_id == GPS_RAW_INT:
+            gs = math.hypot(t.east_mps, t.north_mps)
+            cog = math.degrees(math.atan2(t.east_mps, t.north_mps)) % 360.0 * 100
             self.send(
                 m.gps_raw_int_encode(
                     int(now_s * 1e6), mavlink.GPS_FIX_TYPE_3D_FIX, t.lat, t.lon, t.alt_mm,
-                    80, 120, _ck(t.gs_mps * 100, 0, 65534), t.cog_cdeg, 14,
+                    80, 120, _ck(gs * 100, 0, 65534), _ck(cog, 0, 35999), 14,
                 )
             )  # fmt: skip
         elif msg_id == SYS_STATUS:
@@ -776,11 +763,6 @@ class MavlinkEndpoint:
             )
         elif msg_id == SYSTEM_TIME:
             unix_us = int((self.wall_start_s + now_s) * 1e6)
-            self.send(m.system_time_encode(unix_us, t.boot_ms))
-        elif msg_id == ATTITUDE_TARGET:
-            roll_c, pitch_c = self.ap.sim.attitude_command()
-            i = self.ap.index
-            q = euler_to_quaternion(float(roll_c[i]), float(pitch_c[i]), t.yaw_rad)
-            self.send(m.attitude_target_encode(t.boot_ms, 0b00000111, q, 0.0, 0.0, 0.0, t.throttle))
+            self.send(m.system_time_encode(unix_us, boot_ms))
         elif msg_id == MISSION_CURRENT:
             self.send(m.mission_current_encode(max(self.ap.mission_seq, 0)))
