@@ -194,7 +194,10 @@ class FdmBank:
         for _ in range(n_aircraft):
             self._add_exec()
         self.n_aircraft = n_aircraft
-        self._getters_flat = [get for getters in self._getters for get in getters]
+        # field by field (every aircraft's latitude, then every longitude, ...): the block
+        # read reshapes to one contiguous row per field, FdmState's arrays without copies
+        self._getters_flat = [g[k] for k in range(len(_READ)) for g in self._getters]
+        self._scale_col = self._scale[:, np.newaxis]
 
     def _add_exec(self) -> None:
         fdm = jsbsim.FGFDMExec(jsbsim.get_default_root_dir(), None)
@@ -276,13 +279,13 @@ class FdmBank:
 
     def read(self) -> FdmState:
         """Current state of every FDM, SI units."""
-        rows = np.array([get() for get in self._getters_flat], dtype=np.float64).reshape(
-            len(self._getters), len(_READ)
+        cols = np.array([get() for get in self._getters_flat], dtype=np.float64).reshape(
+            len(_READ), len(self._getters)
         )
-        rows *= self._scale
+        cols *= self._scale_col
         for i, row in self._frozen.items():
-            rows[i] = row
-        return FdmState.from_rows(rows)
+            cols[:, i] = row
+        return FdmState(*cols)
 
     def sim_time_s(self) -> float:
         """Simulated time of the first FDM, s (all run in lock-step)."""

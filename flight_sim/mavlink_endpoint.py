@@ -123,6 +123,9 @@ _MODE_BASE = {
     GUIDED: mavlink.MAV_MODE_FLAG_GUIDED_ENABLED | mavlink.MAV_MODE_FLAG_STABILIZE_ENABLED,
 }
 
+_HANDLER_NAMES: dict[str, str] = {}
+"""Each message type's handler method name (``_on_`` and the type in lower case)."""
+
 # Messages a vehicle hears and ignores without counting them as unknown.
 _QUIET = frozenset({"HEARTBEAT", "SYSTEM_TIME", "RADIO_STATUS", "MISSION_ACK_IGNORED"})
 
@@ -401,7 +404,10 @@ class MavlinkEndpoint:
         kind = msg.get_type()
         if not self._for_me(msg):
             return
-        handler = getattr(self, f"_on_{kind.lower()}", None)
+        name = _HANDLER_NAMES.get(kind)
+        if name is None:
+            name = _HANDLER_NAMES[kind] = f"_on_{kind.lower()}"
+        handler = getattr(self, name, None)
         if handler is not None:
             handler(msg, now_s)
         elif kind.startswith("MISSION_"):
@@ -639,8 +645,12 @@ class MavlinkEndpoint:
             # ArduPlane sends a HEARTBEAT on every link as soon as its mode changes
             # (Plane::set_mode), whoever changed it; the 1 Hz schedule goes on.
             self._send_stream(HEARTBEAT, now_s)
-        for msg_id in self.schedule.due(now_s):
-            self._send_stream(msg_id, now_s)
+        due = self.schedule.due(now_s)
+        if due:
+            t = _telemetry_rows(self.ap.sim)[self.ap.index]
+            boot_ms = _ck(now_s * 1000.0, 0, 2**32 - 1)
+            for msg_id in due:
+                self._send_stream(msg_id, now_s, t, boot_ms)
 
     def _send_param(self, index: int) -> None:
         names = list(self.ap.params)
@@ -699,13 +709,19 @@ class MavlinkEndpoint:
             status,
         )
 
-    def _send_stream(self, msg_id: int, now_s: float) -> None:
+    def _send_stream(
+        self, msg_id: int, now_s: float, t: _Telemetry | None = None, boot_ms: int = -1
+    ) -> None:
+        """Send stream ``msg_id`` now; ``t`` and ``boot_ms``, when given, are this instant's
+        telemetry row and boot time (looked up once for all the streams due together)."""
         if msg_id == HEARTBEAT:
             self._beat_mode = self.ap.mode
             self.send(self.heartbeat())
             return
-        t = _telemetry_rows(self.ap.sim)[self.ap.index]
-        boot_ms = _ck(now_s * 1000.0, 0, 2**32 - 1)
+        if t is None:
+            t = _telemetry_rows(self.ap.sim)[self.ap.index]
+        if boot_ms < 0:
+            boot_ms = _ck(now_s * 1000.0, 0, 2**32 - 1)
         m = self.mav
         # the streams the service asks for fast: framed from their fields in wire order
         if msg_id == GLOBAL_POSITION_INT:
