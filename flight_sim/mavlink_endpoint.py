@@ -581,8 +581,10 @@ class MavlinkEndpoint:
     def tick(self, now_s: float) -> None:
         """Mission-protocol timeouts, and the autopilot's notices (status texts, mission
         items reached) since the last tick."""
-        self._send_mission(self.mission.poll(self, now_s))
-        self._flush_notices()
+        if self.mission.link is self:  # only the link of the transfer has timeouts
+            self._send_mission(self.mission.poll(self, now_s))
+        if self._notices:
+            self._flush_notices()
 
     def _flush_notices(self) -> None:
         while self._notices:
@@ -635,10 +637,11 @@ class MavlinkEndpoint:
     def send_due(self, now_s: float) -> None:
         """Send every stream whose interval has elapsed at simulated time ``now_s``, with
         whatever else was queued, as one datagram per address."""
-        if not self.listening:
+        if self.peer is None and not self.outs:  # not listening
             return
         self._send_due(now_s)
-        self.flush()
+        if self._out:
+            self.flush()
 
     def _send_due(self, now_s: float) -> None:
         if self._beat_mode is not None and self.ap.mode != self._beat_mode and not self.px4:

@@ -49,6 +49,7 @@ from swarm_guidance.errors import SwarmGuidanceError
 
 if TYPE_CHECKING:
     from flight_sim.control import Gains
+    from flight_sim.mavlink_endpoint import MavlinkEndpoint
     from flight_sim.rings import RingStart
     from flight_sim.runner import RunnerConfig, SwarmRunner
     from flight_sim.sim import AircraftState, FlightSim
@@ -88,7 +89,7 @@ class AircraftGroup:
         self.sim = sim
         self.runner = runner
         self.peers = list(peers)
-        self._poller: tuple[tuple[int, ...], select.poll] | None = None
+        self._poller: tuple[list[MavlinkEndpoint], select.poll] | None = None
 
     def io(self, cut: set[int] | frozenset[int]) -> None:
         """flight-sim's socket service (read, autopilot logic, telemetry), but datagrams to and
@@ -120,12 +121,11 @@ class AircraftGroup:
         """File descriptors of the aircraft's sockets with datagrams waiting (loopback
         delivers a datagram as it is sent): only those are read."""
         eps = self.runner.endpoints + self.runner.gcs_endpoints
-        fds = tuple(ep.fileno() for ep in eps)
-        if self._poller is None or self._poller[0] != fds:
+        if self._poller is None or self._poller[0] != eps:
             p = select.poll()
-            for fd in fds:
-                p.register(fd, select.POLLIN)
-            self._poller = (fds, p)
+            for ep in eps:
+                p.register(ep.fileno(), select.POLLIN)
+            self._poller = (eps, p)
         return {fd for fd, _ in self._poller[1].poll(0)}
 
     def advance(self, steps: int, cut: set[int] | frozenset[int]) -> None:
