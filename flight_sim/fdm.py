@@ -11,6 +11,7 @@ body rates p, q, r in rad/s; ground velocity in NED, m/s; position geodetic (deg
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -265,6 +266,28 @@ class FdmBank:
             rudder(r)
             throttle(t)
             run()
+
+    def step_read(self, surfaces: FloatArray) -> FdmState:
+        """:meth:`step`, then :meth:`read`, in one pass: each aircraft's state is read as
+        soon as its FDM has run, while its memory is still in the cache (with a few hundred
+        aircraft, reading them all afterwards misses it at nearly every property)."""
+        cmd = np.where(np.isfinite(surfaces), surfaces, 0.0).tolist()
+        values: list[float] = []
+        take = values.extend
+        for (aileron, elevator, rudder, throttle, run), (a, e, r, t), getters in zip(
+            self._ops, cmd, self._getters, strict=True
+        ):
+            aileron(a)
+            elevator(e)
+            rudder(r)
+            throttle(t)
+            run()
+            take(map(operator.call, getters))
+        rows = np.array(values, dtype=np.float64).reshape(len(self._getters), len(_READ))
+        rows *= self._scale
+        for i, row in self._frozen.items():
+            rows[i] = row
+        return FdmState(*rows.T.copy())
 
     def freeze(self, index: int, row: FloatArray) -> None:
         """Stop aircraft ``index`` (a crash): its FDM no longer runs and :meth:`read` reports

@@ -600,9 +600,8 @@ class FlightSim:
             forced = np.isfinite(self.rudder_override)
             if forced.any():
                 self._surfaces[forced, 2] = self.gains.rudder_sign * self.rudder_override[forced]
-            self.bank.step(self._surfaces)
             prev = self._fdm
-            self._fdm = self.bank.read()
+            self._fdm = self.bank.step_read(self._surfaces)
             self._detect_crashes(prev)
             v = self._fdm.airspeed_mps
             self._v_rate = (1 - alpha) * self._v_rate + alpha * (v - self._v_prev) / self.dt_s

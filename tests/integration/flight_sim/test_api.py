@@ -7,6 +7,7 @@ import pytest
 
 from flight_sim import FlightSim, SetpointError
 from flight_sim.control import G
+from flight_sim.fdm import FIELDS
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -270,3 +271,22 @@ def test_flying_into_the_ground_is_a_crash_frozen_where_it_came_down() -> None:
     assert st.pos_enu_m[1, 2] == pytest.approx(30.0, abs=2.0)
     sim.step(120)
     assert np.all(np.isfinite(sim.surfaces))
+
+
+def test_stepping_and_reading_in_one_pass_gives_the_states_of_stepping_then_reading() -> None:
+    a, b = trimmed(3, settle_s=0.5), trimmed(3, settle_s=0.5)
+    rng = np.random.default_rng(3)
+    for k in range(60):
+        surfaces = rng.uniform(-0.3, 0.3, (3, 4))
+        surfaces[:, 3] = rng.uniform(0.3, 0.8, 3)
+        if k == 10:
+            surfaces[1, 0] = np.nan  # sanitised alike
+        if k == 20:
+            row = a.bank.read().row(2)
+            a.bank.freeze(2, row)
+            b.bank.freeze(2, row)
+        a.bank.step(surfaces)
+        got, want = b.bank.step_read(surfaces), a.bank.read()
+        for name in FIELDS:
+            assert np.array_equal(getattr(got, name), getattr(want, name)), name
+            assert getattr(got, name).flags.c_contiguous
