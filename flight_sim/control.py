@@ -21,7 +21,7 @@ aircraft's JSBSim model live in :class:`Gains` (``*_sign``), so the laws are wri
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -291,7 +291,7 @@ def inner_loop(
     surfaces[:, 1] = clip(gains.elevator_sign * u_pitch, -1.0, 1.0)
     surfaces[:, 2] = clip(gains.rudder_sign * u_yaw, -1.0, 1.0)
     surfaces[:, 3] = clip(thr, 0.0, 1.0)
-    return surfaces, replace(integ, roll=i_roll, pitch=i_pitch, beta=i_beta, energy=i_energy)
+    return surfaces, Integrators(i_roll, i_pitch, i_beta, i_energy, integ.climb)
 
 
 def climb_to_pitch(
