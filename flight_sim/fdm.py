@@ -11,6 +11,7 @@ body rates p, q, r in rad/s; ground velocity in NED, m/s; position geodetic (deg
 
 from __future__ import annotations
 
+import operator
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -194,7 +195,10 @@ class FdmBank:
         for _ in range(n_aircraft):
             self._add_exec()
         self.n_aircraft = n_aircraft
-        self._getters_flat = [get for getters in self._getters for get in getters]
+        # field by field (every aircraft's latitude, then every longitude, ...): the block
+        # read reshapes to one contiguous row per field, FdmState's arrays without copies
+        self._getters_flat = [g[k] for k in range(len(_READ)) for g in self._getters]
+        self._scale_col = self._scale[:, np.newaxis]
 
     def _add_exec(self) -> None:
         fdm = jsbsim.FGFDMExec(jsbsim.get_default_root_dir(), None)
@@ -263,6 +267,28 @@ class FdmBank:
             throttle(t)
             run()
 
+    def step_read(self, surfaces: FloatArray) -> FdmState:
+        """:meth:`step`, then :meth:`read`, in one pass: each aircraft's state is read as
+        soon as its FDM has run, while its memory is still in the cache (with a few hundred
+        aircraft, reading them all afterwards misses it at nearly every property)."""
+        cmd = np.where(np.isfinite(surfaces), surfaces, 0.0).tolist()
+        values: list[float] = []
+        take = values.extend
+        for (aileron, elevator, rudder, throttle, run), (a, e, r, t), getters in zip(
+            self._ops, cmd, self._getters, strict=True
+        ):
+            aileron(a)
+            elevator(e)
+            rudder(r)
+            throttle(t)
+            run()
+            take(map(operator.call, getters))
+        rows = np.array(values, dtype=np.float64).reshape(len(self._getters), len(_READ))
+        rows *= self._scale
+        for i, row in self._frozen.items():
+            rows[i] = row
+        return FdmState(*rows.T.copy())
+
     def freeze(self, index: int, row: FloatArray) -> None:
         """Stop aircraft ``index`` (a crash): its FDM no longer runs and :meth:`read` reports
         ``row`` (fields as :data:`FIELDS`, SI) for it from now on."""
@@ -276,13 +302,13 @@ class FdmBank:
 
     def read(self) -> FdmState:
         """Current state of every FDM, SI units."""
-        rows = np.array([get() for get in self._getters_flat], dtype=np.float64).reshape(
-            len(self._getters), len(_READ)
+        cols = np.array([get() for get in self._getters_flat], dtype=np.float64).reshape(
+            len(_READ), len(self._getters)
         )
-        rows *= self._scale
+        cols *= self._scale_col
         for i, row in self._frozen.items():
-            rows[i] = row
-        return FdmState.from_rows(rows)
+            cols[:, i] = row
+        return FdmState(*cols)
 
     def sim_time_s(self) -> float:
         """Simulated time of the first FDM, s (all run in lock-step)."""

@@ -33,6 +33,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from flight_sim import control, nav
 from flight_sim.control import AttitudeCommand, G, Gains, Integrators, Measured
+from flight_sim.enu import EnuFrame
 from flight_sim.errors import FlightSimError
 from flight_sim.fdm import FIELDS, FdmBank, FdmState, InitialCondition
 
@@ -176,6 +177,7 @@ class FlightSim:
         self._v_rate = np.zeros(n)
         self._surfaces = np.zeros((n, 4))
         self._pos_enu = np.zeros((n, 3))
+        self._enu_frame = EnuFrame(self.home)
         self._enu_stale = True
         self._cmd: AttitudeCommand | None = None
         self._state: AircraftState | None = None
@@ -374,6 +376,14 @@ class FlightSim:
 
     def set_pitch(self, index: Index, pitch_rad: ArrayLike) -> None:
         """Hold pitch attitude ``pitch_rad`` (positive nose up), within the aircraft's limits."""
+        k = self._one(index, pitch_rad)
+        if k is not None:
+            g = self.gains
+            p_k = float(pitch_rad)  # type: ignore[arg-type]
+            self.pitch_cmd_rad[k] = min(max(p_k, g.pitch_min_rad), g.pitch_max_rad)
+            self.vertical_mode[k] = PITCH
+            self._cmd = None
+            return
         i = self._idx(index)
         p = _finite("pitch_rad", pitch_rad)
         self.pitch_cmd_rad[i] = control.clip(p, self.gains.pitch_min_rad, self.gains.pitch_max_rad)
@@ -403,6 +413,12 @@ class FlightSim:
 
     def set_throttle(self, index: Index, throttle: ArrayLike) -> None:
         """Fixed throttle in [0, 1]."""
+        k = self._one(index, throttle)
+        if k is not None:
+            self.throttle_cmd[k] = min(max(float(throttle), 0.0), 1.0)  # type: ignore[arg-type]
+            self.speed_mode[k] = THROTTLE
+            self._cmd = None
+            return
         i = self._idx(index)
         self.throttle_cmd[i] = control.clip(_finite("throttle", throttle), 0.0, 1.0)
         self.speed_mode[i] = THROTTLE
@@ -464,7 +480,9 @@ class FlightSim:
     def _update_enu(self) -> None:
         self._enu_stale = False
         f = self._fdm
-        e, n, u = pymap3d.geodetic2enu(f.lat_deg, f.lon_deg, f.alt_m, *self.home)
+        if self._enu_frame.home != self.home:
+            self._enu_frame = EnuFrame(self.home)
+        e, n, u = self._enu_frame.enu(f.lat_deg, f.lon_deg, f.alt_m)  # pymap3d.geodetic2enu's
         self._pos_enu = np.stack([np.atleast_1d(e), np.atleast_1d(n), np.atleast_1d(u)], axis=1)
 
     def _commands(self) -> AttitudeCommand:
@@ -586,9 +604,8 @@ class FlightSim:
             forced = np.isfinite(self.rudder_override)
             if forced.any():
                 self._surfaces[forced, 2] = self.gains.rudder_sign * self.rudder_override[forced]
-            self.bank.step(self._surfaces)
             prev = self._fdm
-            self._fdm = self.bank.read()
+            self._fdm = self.bank.step_read(self._surfaces)
             self._detect_crashes(prev)
             v = self._fdm.airspeed_mps
             self._v_rate = (1 - alpha) * self._v_rate + alpha * (v - self._v_prev) / self.dt_s
