@@ -9,7 +9,6 @@ and sends setpoints. Faster than real time, and deterministic up to socket timin
 
 from __future__ import annotations
 
-import functools
 import math
 import time
 from collections.abc import Callable
@@ -278,9 +277,7 @@ class ClosedLoop:
         #: The time the aircraft in workers are flying to (the next tick's).
         self._upcoming_s = 0.0
         if self._workers is not None:  # take in telemetry while the aircraft step
-            self._workers.serve_while_waiting(
-                {fd: functools.partial(self._prefetch, k)
-                 for fd, k in self.links.datagram_sockets().items()})  # fmt: skip
+            self._workers.serve_while_waiting(self.links.datagram_sockets(), self._prefetch)
             self.service.after_sends = self._start_next
         self.recorder = FlightRecorder(self.config.informed, waypoints, opts.record_every)
         self.tick_compute_s: list[float] = []  # state estimate, law and setpoints
@@ -381,8 +378,8 @@ class ClosedLoop:
             self._workers.start(self._next_steps, self.cut)
             self._started_steps, self._next_steps = self._next_steps, None
 
-    def _prefetch(self, k: int) -> None:
-        self.service.prefetch(k, self._upcoming_s)
+    def _prefetch(self, links: list[int]) -> None:
+        self.service.prefetch(links, self._upcoming_s)
 
     def close(self) -> None:
         try:

@@ -336,6 +336,7 @@ class AircraftWorkers:
                     sock.close()
         #: Sockets served while waiting on the children (:meth:`serve_while_waiting`).
         self._selector: selectors.BaseSelector | None = None
+        self._serve: Callable[[list[int]], None] | None = None
         try:
             for w in self._workers:
                 self.dt_s = float(self._answer(w, "ready", START_TIMEOUT_S)[1])
@@ -343,31 +344,33 @@ class AircraftWorkers:
             self.close()
             raise
 
-    def serve_while_waiting(self, readers: dict[int, Callable[[], None]]) -> None:
-        """While the parent waits on its children to advance, call ``readers[fd]`` whenever
-        file descriptor ``fd`` is readable: the service takes in the telemetry the aircraft
-        send while they still step
-        (:meth:`~swarm_guidance.service.service.GuidanceService.prefetch`) instead of all of
-        it at its tick, on a core that would otherwise wait."""
+    def serve_while_waiting(self, fds: dict[int, int], serve: Callable[[list[int]], None]) -> None:
+        """While the parent waits on its children to advance, call ``serve(ks)`` with the
+        values ``k`` of the file descriptors in ``fds`` that are readable, every
+        :data:`SERVE_PERIOD_S`: the service takes in the telemetry the aircraft send while
+        they still step (:meth:`~swarm_guidance.service.service.GuidanceService.prefetch`)
+        instead of all of it at its tick, on a core that would otherwise wait."""
         if self._selector is None:
             self._selector = selectors.DefaultSelector()
-        for fd, read in readers.items():
-            self._selector.register(fd, selectors.EVENT_READ, read)
+        for fd, k in fds.items():
+            self._selector.register(fd, selectors.EVENT_READ, k)
+        self._serve = serve
 
     def _wait(self, watch: list[Any], timeout_s: float) -> bool:
         """Whether any of ``watch`` became ready within ``timeout_s``
         (``multiprocessing.connection.wait``), serving the watched sockets meanwhile: every
-        :data:`SERVE_PERIOD_S`, each readable one at once (so a read takes many datagrams, not
-        one a wake-up)."""
+        :data:`SERVE_PERIOD_S`, all readable ones in one call (so a read takes many datagrams,
+        not one a wake-up)."""
         sel = self._selector
-        if sel is None:
+        if sel is None or self._serve is None:
             return bool(wait(watch, timeout_s))
         deadline = time.monotonic() + timeout_s
         while True:
             left = deadline - time.monotonic()
             ready = bool(wait(watch, max(0.0, min(left, SERVE_PERIOD_S))))
-            for key, _ in sel.select(0):
-                key.data()
+            ks = [key.data for key, _ in sel.select(0)]
+            if ks:
+                self._serve(ks)
             if ready:
                 return True
             if time.monotonic() >= deadline:

@@ -572,8 +572,8 @@ class GuidanceService:
             self.handle(m, now, enu)
         return len(msgs)
 
-    def prefetch(self, k: int, now: float) -> None:
-        """Decode what waits on link ``k`` now (:meth:`MavLinks.prefetch`) and handle, as the
+    def prefetch(self, links: Sequence[int], now: float) -> None:
+        """Decode what waits on these links now (:meth:`MavLinks.prefetch`) and handle, as the
         next tick's :meth:`poll` would at ``now``, the leading messages that touch only their
         own vehicle's track: position, airspeed and attitude of a vehicle already tracked (and
         messages the service does not use). The first other message (a HEARTBEAT, an ACK, a
@@ -581,8 +581,13 @@ class GuidanceService:
         after it on that link wait for the tick, so each vehicle's messages are handled in
         the order they arrived and everything that orders events across vehicles happens at
         the tick as before: the records are the same. ``fly`` calls this while its aircraft
-        step in worker processes, ``now`` being the time they step to."""
-        self.links.prefetch(k, lambda msgs: self._handle_early(msgs, now))
+        step in worker processes, with the links whose sockets are readable, ``now`` being the
+        time the aircraft step to."""
+        def handle(msgs: list[Any]) -> int:
+            return self._handle_early(msgs, now)
+
+        for k in links:
+            self.links.prefetch(k, handle)
 
     def _handle_early(self, msgs: list[Any], now: float) -> int:
         if self._fix_observer is not None:
