@@ -82,7 +82,9 @@ from numpy.typing import NDArray
 from swarm_guidance import graph
 from swarm_guidance.control import Controls, obstacle_set
 from swarm_guidance.energy import Energy
-from swarm_guidance.kernel_cells import half_list, half_to_pairs, pairs_cells
+from swarm_guidance.kernel_cells import half_list, pairs_cells
+from swarm_guidance.kernel_fiedler import BLOCK as FIEDLER_BLOCK
+from swarm_guidance.kernel_fiedler import connected, fiedler, neighbour_rows
 from swarm_guidance.kernel_math import _bits_to_float, add4, exp_neg
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
@@ -120,6 +122,11 @@ PROBE_FRACTION = 8
 DIAG_PIECES = 8
 #: Verlet skin as a fraction of the sensing range.
 SKIN_FRACTION = 0.05
+#: The large-swarm diagnostics: runs of logged samples (each in order, with its own Verlet
+#: list and λ2 warm start; the runs on the cores) and the skin of their Verlet lists, as a
+#: fraction of the sensing range (logged samples lie further apart than RK4 steps).
+SPARSE_DIAG_BLOCKS = 2
+SPARSE_DIAG_SKIN_FRACTION = 0.1
 #: Steps per call into the compiled loop when a progress callback is given.
 PROGRESS_CHUNKS = 200
 
@@ -1372,19 +1379,91 @@ def _diagnostics_dense(
                          blk * n_log // nb, (blk + 1) * n_log // nb)  # fmt: skip
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _diagnostics_sparse_run(
+    R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
+    c0: float, want_lambda2: bool, skin: float, tol_rel: float, maxiter: int, X: Array,
+    out: Array, k0: int, k1: int,
+) -> None:  # fmt: skip
+    """K, J_H, J_F, J_T and λ2 of the logged samples k0..k1-1, in order, into out[k0:k1]
+    (out (K, 5), the dense diagnostics' layout), for a large swarm.
+
+    The pairs of each sample are those of a half Verlet list at r_sen + skin carried from
+    sample to sample (rebuilt, as in the loop, once an agent has moved more than 0.45 skin
+    relative to the swarm's mean displacement since the build) put to the exact test: the
+    pairs of :func:`half_list` at r_sen, in the same order, so J_F is summed as over
+    :func:`swarm_guidance.kernel_cells.half_to_pairs`. λ2: 0.0 if the graph is disconnected, else
+    :func:`swarm_guidance.kernel_fiedler.fiedler` with tol = tol_rel times the largest
+    degree, from the block X (b, n) (updated: each sample starts from the last one's
+    vectors); NaN where that solve missed its check (the caller solves those again).
+    """
+    n = u.shape[1]
+    rs = p[P_RSEN]
+    rs2 = rs * rs
+    Rb = np.zeros((n, 3))
+    cstart = np.zeros(n + 1, dtype=np.int64)
+    citems = np.empty(0, dtype=np.int64)
+    hstart = np.zeros(n + 1, dtype=np.int64)
+    hitems = np.empty(0, dtype=np.int64)
+    built = False
+    for k in range(k0, k1):
+        Rk = R[k]
+        if not built or _moved_too_far(Rk, Rb, 0.45 * skin):
+            Rb[:, :] = Rk
+            cstart, citems = half_list(Rb, rs + skin)
+            hitems = np.empty(citems.shape[0], dtype=np.int64)
+            built = True
+        w = 0
+        jf = 0.0
+        for i in range(n):
+            hstart[i] = w
+            xi, yi, zi = Rk[i, 0], Rk[i, 1], Rk[i, 2]
+            for q in range(cstart[i], cstart[i + 1]):
+                j = citems[q]
+                dx = xi - Rk[j, 0]
+                dy = yi - Rk[j, 1]
+                dz = zi - Rk[j, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 <= rs2:
+                    hitems[w] = j
+                    w += 1
+                    jf += _pair_energy(math.sqrt(d2), p, c0)
+        hstart[n] = w
+        _node_parts(Rk, T[k], u[k], targets[k], informed, out[k])
+        out[k, 2] = jf
+        if not want_lambda2:
+            out[k, 4] = np.nan
+            continue
+        if n < 2:
+            out[k, 4] = 0.0
+            continue
+        indptr, indices = neighbour_rows(n, hstart, hitems[:w])
+        if not connected(indptr, indices):
+            out[k, 4] = 0.0
+            continue
+        dmax = 0
+        for i in range(n):
+            dmax = max(dmax, indptr[i + 1] - indptr[i])
+        lam, _ = fiedler(indptr, indices, X, tol_rel * dmax, maxiter)
+        out[k, 4] = lam
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _diagnostics_sparse(
     R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
-    c0: float, out: Array,
+    c0: float, want_lambda2: bool, skin: float, tol_rel: float, maxiter: int, X: Array,
+    out: Array,
 ) -> None:  # fmt: skip
-    """K, J_H, J_F and J_T of every logged sample into out[:, 0:4], the samples spread over
-    the cores; pairs from the cell list (:func:`half_list` at r_sen, the exact test), so
-    memory is O(n k) per core."""
-    for k in prange(u.shape[0]):
-        Rk = np.ascontiguousarray(R[k])
-        start, items = half_list(Rk, p[P_RSEN])
-        _energy_pairs(Rk, T[k], u[k], targets[k], informed, half_to_pairs(start, items), p,
-                      c0, out[k])  # fmt: skip
+    """:func:`_diagnostics_sparse_run` over every logged sample, cut into X.shape[0] runs of
+    samples (SPARSE_DIAG_BLOCKS, a fixed number, so that the warm starts and so the values
+    do not depend on the number of cores) spread over the cores; X (blocks, b, n) the start
+    of each run."""
+    n_log = u.shape[0]
+    nb = X.shape[0]
+    for blk in prange(nb):
+        _diagnostics_sparse_run(R, T, u, targets, informed, p, c0, want_lambda2, skin,
+                                tol_rel, maxiter, X[blk], out, blk * n_log // nb,
+                                (blk + 1) * n_log // nb)  # fmt: skip
 
 
 def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> None:
@@ -1392,35 +1471,35 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
 
     Compiled and spread over the cores, with the formulas of energy.energy (equal to
     rounding): up to graph.DENSE_LAMBDA2_MAX agents with λ2 from a dense Laplacian as
-    graph.lambda2 does; above, over cell-list pairs, and λ2 by graph.lambda2 itself (sparse,
-    warm-started from one sample to the next).
+    graph.lambda2 does; above, over the exact pairs of a Verlet list carried from sample to
+    sample, and λ2 as graph.lambda2 defines it (0 when disconnected, else LOBPCG with its
+    tolerance and residual check) by the compiled :func:`swarm_guidance.kernel_fiedler.fiedler`,
+    warm-started from one sample to the next; a sample whose solve misses the check is
+    solved again by graph.lambda2 itself.
     """
     n = traj.R.shape[1]
     params = problem.params
     targets = np.ascontiguousarray(problem.waypoints_m[traj.waypoint_index], dtype=np.float64)
+    p, _ = pack_params(params)
+    gn, ag = params.gains, params.agent
+    c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
+    n_log = traj.t.shape[0]
+    out = np.zeros((n_log, 5))
     if n <= graph.DENSE_LAMBDA2_MAX:
-        p, _ = pack_params(params)
-        gn, ag = params.gains, params.agent
-        c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
-        out = np.zeros((traj.t.shape[0], 5))
         _diagnostics_dense(traj.R, traj.T, traj.u, targets, problem.informed, p, c0,
                            bool(lambda2), out)  # fmt: skip
         _fill(traj, out)
         return
-    p, _ = pack_params(params)
-    gn, ag = params.gains, params.agent
-    c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
-    out = np.zeros((traj.t.shape[0], 4))
-    _diagnostics_sparse(traj.R, traj.T, traj.u, targets, problem.informed, p, c0, out)
-    traj.K_[:], traj.J_H[:], traj.J_F[:], traj.J_T[:] = out.T
-    traj.V[:] = out[:, 0] + out[:, 1] + out[:, 2] + out[:, 3]
-    if not lambda2:
-        traj.lambda2[:] = np.nan
-        return
-    warm = graph.Lambda2Warm()
-    for k in range(traj.t.shape[0]):
-        pairs = pairs_cells(traj.R[k], ag.sensing_range)
-        traj.lambda2[k] = graph.lambda2(n, pairs, warm)
+    nb = max(1, min(SPARSE_DIAG_BLOCKS, n_log))
+    X = np.empty((nb, FIEDLER_BLOCK, n))
+    X[:] = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, n))
+    skin = SPARSE_DIAG_SKIN_FRACTION * ag.sensing_range
+    _diagnostics_sparse(traj.R, traj.T, traj.u, targets, problem.informed, p, c0, bool(lambda2),
+                        skin, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER, X, out)  # fmt: skip
+    if lambda2:
+        for k in np.flatnonzero(np.isnan(out[:, 4])):
+            out[k, 4] = graph.lambda2(n, pairs_cells(traj.R[k], ag.sensing_range))
+    _fill(traj, out)
 
 
 def kernel_energy(
