@@ -31,9 +31,9 @@ accumulators, added in a fixed order afterwards, so the sums are grouped the sam
 the chunks run one after the other or on all cores (numba ``prange``): the result does not
 depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate
 without a branch (each written at the next free slot, which only a neighbour advances), g over
-the buffered neighbours in one SIMD loop, then the sums in list order, the neighbour's eight
-accumulators updated by two 4-lane adds (:func:`swarm_guidance.kernel_math.add4`, the same
-additions). The loop runs in pieces of about ADAPT_CHUNK_S and measures itself, using all
+the buffered neighbours in one SIMD loop, then the sums in list order in 4-lane vectors
+(:func:`swarm_guidance.kernel_math.row_sums`: the row's own sums as two vectors, the
+neighbour's eight accumulators updated by two 4-lane adds; the same additions). The loop runs in pieces of about ADAPT_CHUNK_S and measures itself, using all
 cores only while that is faster (on a machine shared with other work, starting threads at
 every RK4 stage can cost more than it gains). Small swarms run on one core: per stage the work
 is a few microseconds, less than the cost of starting threads.
@@ -85,7 +85,7 @@ from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, pairs_cells
 from swarm_guidance.kernel_fiedler import BLOCK as FIEDLER_BLOCK
 from swarm_guidance.kernel_fiedler import connected, fiedler, neighbour_rows
-from swarm_guidance.kernel_math import _bits_to_float, add4, exp_neg
+from swarm_guidance.kernel_math import _bits_to_float, exp_neg, row_sums
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits
@@ -246,7 +246,8 @@ def _rows(
     the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
     from the chunk's first candidate position on (without a branch: every candidate is
     written at the next free slot, which only a neighbour advances); then g over that whole
-    buffer, in place (:func:`_g_over`); then the sums are added in list order.
+    buffer, in place (:func:`_g_over`); then the sums are added in list order, a row at a
+    time (:func:`swarm_guidance.kernel_math.row_sums`).
     """
     n = x.shape[0]
     for i in range(n):
@@ -278,34 +279,8 @@ def _rows(
     _g_over(g, w, p)
     k0 = 0
     for i in range(i0, i1):
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
-        fx = fy = fz = sx = sy = sz = su = 0.0
         k1 = rowend[i]
-        for k in range(k0, k1):
-            j = np.uint64(js[k])
-            go = g[k]
-            wx = go * (xi - x[j, 0])
-            wy = go * (yi - x[j, 1])
-            wz = go * (zi - x[j, 2])
-            fx += wx
-            fy += wy
-            fz += wz
-            sx += x[j, 3]
-            sy += x[j, 4]
-            sz += x[j, 5]
-            su += x[j, 6]
-            # acc[c, j] += (-wx, -wy, -wz, T_i, u_i, 1): two 4-lane adds, the same sums.
-            add4(acc, c, j, 0, -wx, -wy, -wz, txi)  # type: ignore[call-arg]
-            add4(acc, c, j, 4, tyi, tzi, ui, 1.0)
-        acc[c, i, 0] += fx
-        acc[c, i, 1] += fy
-        acc[c, i, 2] += fz
-        acc[c, i, 3] += sx
-        acc[c, i, 4] += sy
-        acc[c, i, 5] += sz
-        acc[c, i, 6] += su
-        acc[c, i, 7] += k1 - k0
+        row_sums(x, g, js, acc, c, i, k0, k1)  # type: ignore[call-arg]
         k0 = k1
     return md
 

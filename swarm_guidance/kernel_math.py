@@ -107,3 +107,112 @@ def add4(typingctx: Any, arr: Any, c: Any, j: Any, m0: Any, v0: Any, v1: Any, v2
         return context.get_dummy_value()
 
     return types.void(arr, c, j, m0, v0, v1, v2, v3), codegen
+
+
+@intrinsic
+def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, k0: Any,
+             k1: Any) -> Any:  # fmt: skip
+    """The pair sums of one row of the half-list pass, in 4-lane vectors.
+
+    For the neighbours j = js[k], k0 <= k < k1, of agent i with g(r)/r = g[k]: with
+    w = g[k] (R_i - R_j), F_i += w, S_i += T_j, sum u_i += u_j, each from 0 over the row and
+    then added to acc[c, i] (degree += k1 - k0), and acc[c, j] += (-w, T_i, u_i, 1). x: (n, 8)
+    C-contiguous packed state (R, T, u, 0 per row); g (m,) float64, js (m,) int64; acc
+    (n_chunks, n, 8) C-contiguous. No bounds check: indices must be in range.
+
+    The same IEEE operations, on the same operands and in the same order, as the scalar loop
+    they replace (each lane of a vector add is the scalar add): the row's own sums are kept
+    as two vectors (F, S_x) and (S_y, S_z, sum u, -), the neighbour's two scatter vectors are
+    (-w, T_ix) (one blend) and (T_iy, T_iz, u_i, 1) (the same for the whole row), so that no
+    vector is put together from scalars at each pair. No fused multiply-add (no fast-math
+    flag): the products and sums round as the scalar code's. Only the sign and payload of a
+    NaN may differ (LLVM does not keep them).
+    """
+    for a, nd in ((x, 2), (acc, 3)):
+        if not (isinstance(a, types.Array) and a.ndim == nd and a.dtype == types.float64
+                and a.layout == "C"):  # fmt: skip
+            return None
+    if not (isinstance(g, types.Array) and g.ndim == 1 and g.dtype == types.float64):
+        return None
+    if not (isinstance(js, types.Array) and js.ndim == 1 and isinstance(js.dtype, types.Integer)):
+        return None
+    if not all(isinstance(t, types.Integer) for t in (c, i, k0, k1)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        tx, tg, tjs, tacc = signature.args[0:4]
+        x_a = context.make_array(tx)(context, builder, args[0])
+        g_a = context.make_array(tg)(context, builder, args[1])
+        js_a = context.make_array(tjs)(context, builder, args[2])
+        acc_a = context.make_array(tacc)(context, builder, args[3])
+        ints = zip(args[4:8], signature.args[4:8], strict=True)
+        c_, i_, k0_, k1_ = (context.cast(builder, v, t, types.intp) for v, t in ints)
+        dbl = ir.DoubleType()
+        vty = ir.VectorType(dbl, 4)
+        i32 = ir.IntType(32)
+
+        def ptr(ary: Any, aty: Any, inds: list[Any]) -> Any:
+            return cgutils.get_item_pointer2(
+                context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+                strides=cgutils.unpack_tuple(builder, ary.strides), layout=aty.layout,
+                inds=inds, wraparound=False, boundscheck=False,
+            )  # fmt: skip
+
+        def vptr(p: Any, off: int) -> Any:
+            if off:
+                p = builder.gep(p, [ir.Constant(ir.IntType(64), off)])
+            return builder.bitcast(p, vty.as_pointer())
+
+        zero_i = ir.Constant(cgutils.intp_t, 0)
+        pi = ptr(x_a, tx, [i_, zero_i])
+        vi = builder.load(vptr(pi, 0), align=8)  # (x_i, y_i, z_i, T_ix)
+        bi = builder.load(vptr(pi, 4), align=8)  # (T_iy, T_iz, u_i, 0)
+        sc2 = builder.insert_element(bi, ir.Constant(dbl, 1.0), ir.Constant(i32, 3))
+        txb = builder.shuffle_vector(vi, vi, ir.Constant(ir.VectorType(i32, 4), [3, 3, 3, 3]))
+        own_mask = ir.Constant(ir.VectorType(i32, 4), [0, 1, 2, 7])
+        vzero = ir.Constant(vty, [0.0, 0.0, 0.0, 0.0])
+
+        entry = builder.block
+        cond_bb = builder.append_basic_block("rowsums.cond")
+        body_bb = builder.append_basic_block("rowsums.body")
+        end_bb = builder.append_basic_block("rowsums.end")
+        builder.branch(cond_bb)
+        builder.position_at_end(cond_bb)
+        k = builder.phi(cgutils.intp_t)
+        F = builder.phi(vty)
+        S = builder.phi(vty)
+        k.add_incoming(k0_, entry)
+        F.add_incoming(vzero, entry)
+        S.add_incoming(vzero, entry)
+        builder.cbranch(builder.icmp_signed("<", k, k1_), body_bb, end_bb)
+        builder.position_at_end(body_bb)
+        j = context.cast(builder, builder.load(ptr(js_a, tjs, [k])), tjs.dtype, types.intp)
+        go = builder.load(ptr(g_a, tg, [k]))
+        pj = ptr(x_a, tx, [j, zero_i])
+        aj = builder.load(vptr(pj, 0), align=8)  # (x_j, y_j, z_j, T_jx)
+        bj = builder.load(vptr(pj, 4), align=8)  # (T_jy, T_jz, u_j, 0)
+        gob = builder.insert_element(ir.Constant(vty, ir.Undefined), go, ir.Constant(i32, 0))
+        gob = builder.shuffle_vector(gob, gob, ir.Constant(ir.VectorType(i32, 4), [0, 0, 0, 0]))
+        w = builder.fmul(gob, builder.fsub(vi, aj))  # lanes 0-2: g (R_i - R_j)
+        F2 = builder.fadd(F, builder.shuffle_vector(w, aj, own_mask))
+        S2 = builder.fadd(S, bj)
+        sc1 = builder.shuffle_vector(builder.fneg(w), txb, own_mask)  # (-w, T_ix)
+        pa = ptr(acc_a, tacc, [c_, j, zero_i])
+        p0, p1 = vptr(pa, 0), vptr(pa, 4)
+        builder.store(builder.fadd(builder.load(p0, align=8), sc1), p0, align=8)
+        builder.store(builder.fadd(builder.load(p1, align=8), sc2), p1, align=8)
+        latch = builder.block
+        k.add_incoming(builder.add(k, ir.Constant(cgutils.intp_t, 1)), latch)
+        F.add_incoming(F2, latch)
+        S.add_incoming(S2, latch)
+        builder.branch(cond_bb)
+        builder.position_at_end(end_bb)
+        cnt = builder.sitofp(builder.sub(k1_, k0_), dbl)
+        S3 = builder.insert_element(S, cnt, ir.Constant(i32, 3))
+        pa = ptr(acc_a, tacc, [c_, i_, zero_i])
+        p0, p1 = vptr(pa, 0), vptr(pa, 4)
+        builder.store(builder.fadd(builder.load(p0, align=8), F), p0, align=8)
+        builder.store(builder.fadd(builder.load(p1, align=8), S3), p1, align=8)
+        return context.get_dummy_value()
+
+    return types.void(x, g, js, acc, c, i, k0, k1), codegen

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from swarm_guidance.kernel_math import E_MAX, add4, exp_neg
+from swarm_guidance.kernel_math import E_MAX, add4, exp_neg, row_sums
 
 
 @njit(cache=False, error_model="numpy")
@@ -115,3 +115,79 @@ def test_add4_is_the_scalar_addition_lane_by_lane():
     _scatter(got, rows, vals, True)
     assert np.array_equal(want.view(np.int64), got.view(np.int64))
     assert np.array_equal(got[[0, 2]], start[[0, 2]])  # other planes untouched
+
+
+@njit(cache=False, error_model="numpy")
+def _row_sums_both(x, g, js, acc, c, rows, ends, vector):
+    """The sums pass of the kernel's _rows over the given rows, by row_sums or by the scalar
+    loop it replaces (the one before it, operation for operation)."""
+    k0 = 0
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        k1 = ends[r]
+        if vector:
+            row_sums(x, g, js, acc, c, i, k0, k1)
+        else:
+            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+            txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
+            fx = fy = fz = sx = sy = sz = su = 0.0
+            for k in range(k0, k1):
+                j = np.uint64(js[k])
+                go = g[k]
+                wx = go * (xi - x[j, 0])
+                wy = go * (yi - x[j, 1])
+                wz = go * (zi - x[j, 2])
+                fx += wx
+                fy += wy
+                fz += wz
+                sx += x[j, 3]
+                sy += x[j, 4]
+                sz += x[j, 5]
+                su += x[j, 6]
+                add4(acc, c, j, 0, -wx, -wy, -wz, txi)
+                add4(acc, c, j, 4, tyi, tzi, ui, 1.0)
+            acc[c, i, 0] += fx
+            acc[c, i, 1] += fy
+            acc[c, i, 2] += fz
+            acc[c, i, 3] += sx
+            acc[c, i, 4] += sy
+            acc[c, i, 5] += sz
+            acc[c, i, 6] += su
+            acc[c, i, 7] += k1 - k0
+        k0 = k1
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(2, 60), st.integers(0, 2**32 - 1), st.booleans())
+def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
+    """row_sums gives the accumulators of the scalar loop it replaced, bit for bit: rows of
+    random half lists (each neighbour j > i, rows in order, some empty), values of every
+    magnitude, and signed zeros, infinities and NaN where asked; other planes untouched.
+    NaN stays NaN in the same places (its sign and payload may differ: LLVM does not keep
+    them, e.g. it may swap the operands of an addition)."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0.0, 1.0, (n, 8)) * 10.0 ** rng.integers(-5, 6, (n, 8))
+    x[:, 7] = 0.0
+    rows, ends, js = [], [], []
+    for i in range(n - 1):
+        nb = np.flatnonzero(rng.random(n - 1 - i) < rng.random()) + i + 1
+        rows.append(i)
+        js.extend(nb.tolist())
+        ends.append(len(js))
+    g = rng.normal(0.0, 1.0, len(js)) * 10.0 ** rng.integers(-8, 3, len(js))
+    if specials and len(js) > 3:
+        x[rng.integers(0, n, 3), rng.integers(0, 7, 3)] = -0.0
+        g[rng.integers(0, len(js), 2)] = -0.0
+        x[rng.integers(0, n), rng.integers(0, 7)] = np.inf
+        g[rng.integers(0, len(js))] = np.nan
+    js_a = np.array(js, dtype=np.int64)
+    start = rng.normal(0.0, 1.0, (3, n, 8))
+    start[1, rng.integers(0, n)] = -0.0
+    want, got = start.copy(), start.copy()
+    args = (x, g, js_a, 1, np.array(rows, dtype=np.int64), np.array(ends, dtype=np.int64))
+    _row_sums_both(args[0], args[1], args[2], want, *args[3:], False)
+    _row_sums_both(args[0], args[1], args[2], got, *args[3:], True)
+    nan = np.isnan(want)
+    assert np.array_equal(nan, np.isnan(got))
+    assert np.array_equal(want[~nan].view(np.int64), got[~nan].view(np.int64))
+    assert np.array_equal(got[[0, 2]].view(np.int64), start[[0, 2]].view(np.int64))
