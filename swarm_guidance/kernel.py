@@ -29,14 +29,16 @@ From DIRECT_MAX_AGENTS agents the half list is cut into CHUNKS row ranges of abo
 numbers of candidate pairs (re-balanced when the list is rebuilt), each with its own
 accumulators, added in a fixed order afterwards, so the sums are grouped the same way whether
 the chunks run one after the other or on all cores (numba ``prange``): the result does not
-depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate
-without a branch (each written at the next free slot, which only a neighbour advances), g over
-the buffered neighbours in one SIMD loop, then the sums in list order in 4-lane vectors
+depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate,
+eight at a time, each neighbour written at the next free slot
+(:func:`swarm_guidance.kernel_math.row_neighbours`), g over the buffered neighbours in one
+SIMD loop, then the sums in list order in 4-lane vectors
 (:func:`swarm_guidance.kernel_math.row_sums`: the row's own sums as two vectors, the
-neighbour's eight accumulators updated by two 4-lane adds; the same additions). The loop runs in pieces of about ADAPT_CHUNK_S and measures itself, using all
-cores only while that is faster (on a machine shared with other work, starting threads at
-every RK4 stage can cost more than it gains). Small swarms run on one core: per stage the work
-is a few microseconds, less than the cost of starting threads.
+neighbour's eight accumulators updated by two 4-lane adds; the same additions). The loop
+runs in pieces of about ADAPT_CHUNK_S and measures itself, using all cores only while that is
+faster (on a machine shared with other work, starting threads at every RK4 stage can cost
+more than it gains). Small swarms run on one core: per stage the work is a few
+microseconds, less than the cost of starting threads.
 
 The per-agent law (:func:`_agent_range`) computes the twelve terms in a loop without branches
 (the target term under a select, the gain function's factor worked out as
@@ -85,7 +87,7 @@ from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, pairs_cells
 from swarm_guidance.kernel_fiedler import BLOCK as FIEDLER_BLOCK
 from swarm_guidance.kernel_fiedler import connected, fiedler, neighbour_rows
-from swarm_guidance.kernel_math import _bits_to_float, exp_neg, row_sums
+from swarm_guidance.kernel_math import _bits_to_float, exp_neg, row_neighbours, row_sums
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits
@@ -244,10 +246,10 @@ def _rows(
 
     The chunk is done in three passes so that the costly part compiles to long SIMD loops:
     the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
-    from the chunk's first candidate position on (without a branch: every candidate is
-    written at the next free slot, which only a neighbour advances); then g over that whole
-    buffer, in place (:func:`_g_over`); then the sums are added in list order, a row at a
-    time (:func:`swarm_guidance.kernel_math.row_sums`).
+    from the chunk's first candidate position on, eight candidates at a time
+    (:func:`swarm_guidance.kernel_math.row_neighbours`: masked gathers, compress-stores);
+    then g over that whole buffer, in place (:func:`_g_over`); then the sums are added in
+    list order, a row at a time (:func:`swarm_guidance.kernel_math.row_sums`).
     """
     n = x.shape[0]
     for i in range(n):
@@ -263,17 +265,7 @@ def _rows(
     g = bd[first:]
     w = 0
     for i in range(i0, i1):
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        for q in range(start[i], start[i + 1]):
-            # Unsigned: numba adds no negative-index wraparound to x[j, .] and acc[c, j, .].
-            j = np.uint64(items[q])
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
-            dz = zi - x[j, 2]
-            d2 = dx * dx + dy * dy + dz * dz
-            js[w] = j
-            g[w] = d2
-            w += 1 if d2 <= rs2 else 0
+        w = row_neighbours(x, items, js, g, i, start[i], start[i + 1], w, rs2)  # type: ignore[call-arg]
         rowend[i] = w
     md = _min_of(g, w) if want_min else np.inf
     _g_over(g, w, p)

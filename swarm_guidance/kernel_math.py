@@ -216,3 +216,126 @@ def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, 
         return context.get_dummy_value()
 
     return types.void(x, g, js, acc, c, i, k0, k1), codegen
+
+
+#: Lanes of :func:`row_neighbours` (AVX-512's width for doubles; on narrower hardware LLVM
+#: splits the vectors, and scalarises the masked gathers and compress-stores, with the same
+#: results).
+_LANES = 8
+
+
+@intrinsic
+def row_neighbours(typingctx: Any, x: Any, items: Any, js: Any, g: Any, i: Any, q0: Any,
+                   q1: Any, w: Any, rs2: Any) -> Any:  # fmt: skip
+    """The exact neighbour test of one row of the half-list pass, 8 candidates at a time.
+
+    For the candidates j = items[q], q0 <= q < q1, of agent i: d2 = dx*dx + dy*dy + dz*dz
+    with (dx, dy, dz) = R_i - R_j, as the scalar test computes it; each candidate with
+    d2 <= rs2 (a neighbour) is written, in list order, at the next free slot from w: js[w] =
+    j, g[w] = d2. Returns the next free slot. x: (n, 8) C-contiguous packed state (R first);
+    items, js (int64) and g (float64): contiguous 1-D. No bounds check: the caller's indices
+    must be in range and js, g have room for q1 - q0 more from w.
+
+    A masked load of the candidates' indices, masked gathers of their x, y, z, the d2 of the
+    eight lanes (the same operations as the scalar code, no fused multiply-add), the
+    neighbour mask, and two compress-stores of the neighbours' j and d2 at the free slot
+    (the scalar pass wrote every candidate there and only a neighbour advanced it; the slots
+    that end up in use hold the same values).
+    """
+    if not (isinstance(x, types.Array) and x.ndim == 2 and x.dtype == types.float64
+            and x.layout == "C"):  # fmt: skip
+        return None
+    for a, dt in ((items, types.int64), (js, types.int64), (g, types.float64)):
+        if not (isinstance(a, types.Array) and a.ndim == 1 and a.dtype == dt):
+            return None
+    if not all(isinstance(t, types.Integer) for t in (i, q0, q1, w)):
+        return None
+    if not isinstance(rs2, types.Float):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        tx, titems, tjs, tg = signature.args[0:4]
+        x_a = context.make_array(tx)(context, builder, args[0])
+        it_a = context.make_array(titems)(context, builder, args[1])
+        js_a = context.make_array(tjs)(context, builder, args[2])
+        g_a = context.make_array(tg)(context, builder, args[3])
+        ints = zip(args[4:8], signature.args[4:8], strict=True)
+        i_, q0_, q1_, w_ = (context.cast(builder, v, t, types.intp) for v, t in ints)
+        rs2_ = context.cast(builder, args[8], signature.args[8], types.float64)
+        i64, i32, dbl = ir.IntType(64), ir.IntType(32), ir.DoubleType()
+        vd, vi = ir.VectorType(dbl, _LANES), ir.VectorType(i64, _LANES)
+        vm = ir.VectorType(ir.IntType(1), _LANES)
+        vp = ir.VectorType(ir.PointerType(dbl), _LANES)
+        mod = builder.module
+
+        def ptr(ary: Any, aty: Any, inds: list[Any]) -> Any:
+            return cgutils.get_item_pointer2(
+                context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+                strides=cgutils.unpack_tuple(builder, ary.strides), layout=aty.layout,
+                inds=inds, wraparound=False, boundscheck=False,
+            )  # fmt: skip
+
+        def splat(v: Any, vty: Any) -> Any:
+            t = builder.insert_element(ir.Constant(vty, ir.Undefined), v, ir.Constant(i32, 0))
+            return builder.shuffle_vector(t, t, ir.Constant(ir.VectorType(i32, _LANES),
+                                                            [0] * _LANES))  # fmt: skip
+
+        def fn(name: str, ret: Any, argtys: list[Any]) -> Any:
+            return cgutils.get_or_insert_function(mod, ir.FunctionType(ret, argtys), name)
+
+        n8 = f"v{_LANES}"
+        gather = fn(f"llvm.masked.gather.{n8}f64.{n8}p0", vd, [vp, i32, vm, vd])
+        mload = fn(f"llvm.masked.load.{n8}i64.p0", vi, [vi.as_pointer(), i32, vm, vi])
+        cstore_d = fn(f"llvm.masked.compressstore.{n8}f64", ir.VoidType(),
+                      [vd, dbl.as_pointer(), vm])  # fmt: skip
+        cstore_i = fn(f"llvm.masked.compressstore.{n8}i64", ir.VoidType(),
+                      [vi, i64.as_pointer(), vm])  # fmt: skip
+        mtype = ir.IntType(_LANES)
+        ctpop = fn(f"llvm.ctpop.i{_LANES}", mtype, [mtype])
+        zero = ir.Constant(cgutils.intp_t, 0)
+        pi = ptr(x_a, tx, [i_, zero])
+        ri = [builder.load(builder.gep(pi, [ir.Constant(i64, m)]) if m else pi)
+              for m in range(3)]  # fmt: skip
+        vri = [splat(v, vd) for v in ri]
+        vrs2 = splat(rs2_, vd)
+        vbase = splat(builder.ptrtoint(ptr(x_a, tx, [zero, zero]), i64), vi)
+        vstride = splat(cgutils.unpack_tuple(builder, x_a.strides)[0], vi)
+        lanes = ir.Constant(vi, list(range(_LANES)))
+        align = ir.Constant(i32, 8)
+
+        entry = builder.block
+        cond_bb = builder.append_basic_block("rowneighbours.cond")
+        body_bb = builder.append_basic_block("rowneighbours.body")
+        end_bb = builder.append_basic_block("rowneighbours.end")
+        builder.branch(cond_bb)
+        builder.position_at_end(cond_bb)
+        q = builder.phi(i64)
+        wp = builder.phi(i64)
+        q.add_incoming(q0_, entry)
+        wp.add_incoming(w_, entry)
+        builder.cbranch(builder.icmp_signed("<", q, q1_), body_bb, end_bb)
+        builder.position_at_end(body_bb)
+        live = builder.icmp_signed("<", lanes, splat(builder.sub(q1_, q), vi))
+        pit = builder.bitcast(ptr(it_a, titems, [q]), vi.as_pointer())
+        idx = builder.call(mload, [pit, align, live, ir.Constant(vi, [0] * _LANES)])
+        addr = builder.add(vbase, builder.mul(idx, vstride))
+        d = []
+        for m in range(3):
+            am = builder.add(addr, ir.Constant(vi, [8 * m] * _LANES)) if m else addr
+            col = builder.call(gather, [builder.inttoptr(am, vp), align, live,
+                                        ir.Constant(vd, [0.0] * _LANES)])  # fmt: skip
+            d.append(builder.fsub(vri[m], col))
+        d2 = builder.fadd(builder.fadd(builder.fmul(d[0], d[0]), builder.fmul(d[1], d[1])),
+                          builder.fmul(d[2], d[2]))  # fmt: skip
+        nb = builder.and_(live, builder.fcmp_ordered("<=", d2, vrs2))
+        builder.call(cstore_i, [idx, ptr(js_a, tjs, [wp]), nb])
+        builder.call(cstore_d, [d2, ptr(g_a, tg, [wp]), nb])
+        cnt = builder.zext(builder.call(ctpop, [builder.bitcast(nb, mtype)]), i64)
+        latch = builder.block
+        q.add_incoming(builder.add(q, ir.Constant(i64, _LANES)), latch)
+        wp.add_incoming(builder.add(wp, cnt), latch)
+        builder.branch(cond_bb)
+        builder.position_at_end(end_bb)
+        return wp
+
+    return types.int64(x, items, js, g, i, q0, q1, w, rs2), codegen

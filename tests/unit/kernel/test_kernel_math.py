@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from swarm_guidance.kernel_math import E_MAX, add4, exp_neg, row_sums
+from swarm_guidance.kernel_math import E_MAX, add4, exp_neg, row_neighbours, row_sums
 
 
 @njit(cache=False, error_model="numpy")
@@ -191,3 +191,57 @@ def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
     assert np.array_equal(nan, np.isnan(got))
     assert np.array_equal(want[~nan].view(np.int64), got[~nan].view(np.int64))
     assert np.array_equal(got[[0, 2]].view(np.int64), start[[0, 2]].view(np.int64))
+
+
+@njit(cache=False, error_model="numpy")
+def _row_neighbours_both(x, start, items, bj, bd, rowend, rs2, vector):
+    """The test pass of the kernel's _rows over all rows, by row_neighbours or by the scalar
+    loop it replaces; returns the slots used."""
+    w = 0
+    for i in range(start.shape[0] - 1):
+        if vector:
+            w = row_neighbours(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
+        else:
+            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+            for q in range(start[i], start[i + 1]):
+                j = np.uint64(items[q])
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                dz = zi - x[j, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                bj[w] = j
+                bd[w] = d2
+                w += 1 if d2 <= rs2 else 0
+        rowend[i] = w
+    return w
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 70), st.integers(0, 2**32 - 1), st.sampled_from([1.0, 2.0, 3.0, 5.0]))
+def test_row_neighbours_is_the_scalar_test_bit_for_bit(n, seed, r):
+    """row_neighbours keeps the neighbours the scalar test keeps, in the same slots with the
+    same d2, bit for bit: candidate rows of every length (tails of 0-7 lanes included) on a
+    coarse grid, so that many pairs lie exactly at the radius."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, 8))
+    x[:, 0:3] = rng.integers(-4, 5, (n, 3)) * 1.0
+    x[:, 3:7] = rng.normal(0.0, 1.0, (n, 4))
+    start = np.zeros(n + 1, dtype=np.int64)
+    items = []
+    for i in range(n):
+        cand = np.flatnonzero(rng.random(n - 1 - i) < rng.random()) + i + 1
+        items.extend(cand.tolist())
+        start[i + 1] = len(items)
+    items_a = np.array(items, dtype=np.int64)
+    out = []
+    for vector in (False, True):
+        bj = np.full(items_a.size, -1, dtype=np.int64)
+        bd = np.full(items_a.size, np.nan)
+        rowend = np.zeros(n, dtype=np.int64)
+        w = _row_neighbours_both(x, start, items_a, bj, bd, rowend, r * r, vector)
+        out.append((w, rowend, bj[:w], bd[:w]))
+    (w0, e0, j0, d0), (w1, e1, j1, d1) = out
+    assert w0 == w1
+    assert np.array_equal(e0, e1)
+    assert np.array_equal(j0, j1)
+    assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
