@@ -87,7 +87,13 @@ from swarm_guidance.energy import Energy
 from swarm_guidance.kernel_cells import half_list, pairs_cells
 from swarm_guidance.kernel_fiedler import BLOCK as FIEDLER_BLOCK
 from swarm_guidance.kernel_fiedler import connected, fiedler, neighbour_rows
-from swarm_guidance.kernel_math import _bits_to_float, exp_neg, row_neighbours, row_sums
+from swarm_guidance.kernel_math import (
+    _bits_to_float,
+    exp_neg,
+    g_over_lanes,
+    row_neighbours,
+    row_sums,
+)
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits
@@ -195,17 +201,14 @@ def pack_params(params: ControllerParams) -> tuple[Array, NDArray[np.int64]]:
 # --------------------------------------------------------------------------- pair sums
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(cache=True, error_model="numpy")
 def _g_over(g: Array, w: int, p: Array) -> None:
     """g[k] = g(r)/r = a - b exp(-(sqrt(d2) - r0)^2 / c) in place over g[0:w] (the d2 of
-    neighbours), in one SIMD loop without a branch (:func:`swarm_guidance.kernel_math.exp_neg`,
-    its Horner steps contracted to fused multiply-adds: within 1 ulp still; 1/c as a
-    reciprocal). Contraction only here: the d2 of the neighbour test are computed without."""
-    a, b, r0 = p[P_A], p[P_B], p[P_R0]
-    inv_c = 1.0 / p[P_C]
-    for k in range(w):
-        t = math.sqrt(g[k]) - r0
-        g[k] = a - b * exp_neg((t * t) * inv_c)
+    neighbours), eight lanes at a time (:func:`swarm_guidance.kernel_math.g_over_lanes`:
+    :func:`swarm_guidance.kernel_math.exp_neg` with its Horner steps contracted to fused
+    multiply-adds, within 1 ulp still; 1/c as a reciprocal). Contraction only here: the d2
+    of the neighbour test are computed without."""
+    g_over_lanes(g, w, p[P_A], p[P_B], p[P_R0], 1.0 / p[P_C])  # type: ignore[call-arg]
 
 
 @njit(cache=True, error_model="numpy")

@@ -339,3 +339,103 @@ def row_neighbours(typingctx: Any, x: Any, items: Any, js: Any, g: Any, i: Any, 
         return wp
 
     return types.int64(x, items, js, g, i, q0, q1, w, rs2), codegen
+
+
+@intrinsic
+def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c: Any) -> Any:
+    """g[k] = a - b exp_neg((sqrt(g[k]) - r0)^2 inv_c) in place over g[0:w], eight lanes at
+    a time (the tail under a mask): the kernel's g(r)/r over the buffered d2 of neighbours.
+
+    The same operations as :func:`exp_neg` compiled with contraction (``fastmath=
+    {"contract"}``), where LLVM fuses every product that feeds a sum: the reduction
+    ``y LOG2E + ROUND``, the two steps ``y - k LN2_HI - k LN2_LO``, the thirteen Horner
+    steps and ``a - b e`` as fused multiply-adds (seventeen per element, as counted in the
+    compiled scalar loop), the other operations as written; so the values are those of that
+    loop bit for bit (tested), in 8-lane vectors where LLVM chose four. g: contiguous 1-D
+    float64; w <= g.shape[0]. On hardware without fused multiply-add the scalar loop would
+    not be contracted; this one still is (in software).
+    """
+    if not (isinstance(g, types.Array) and g.ndim == 1 and g.dtype == types.float64):
+        return None
+    if not isinstance(w, types.Integer):
+        return None
+    if not all(isinstance(t, types.Float) for t in (a, b, r0, inv_c)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        tg = signature.args[0]
+        g_a = context.make_array(tg)(context, builder, args[0])
+        w_ = context.cast(builder, args[1], signature.args[1], types.intp)
+        floats = zip(args[2:6], signature.args[2:6], strict=True)
+        a_, b_, r0_, ic_ = (context.cast(builder, v, t, types.float64) for v, t in floats)
+        i64, i32, dbl = ir.IntType(64), ir.IntType(32), ir.DoubleType()
+        vd, vi = ir.VectorType(dbl, _LANES), ir.VectorType(i64, _LANES)
+        vm = ir.VectorType(ir.IntType(1), _LANES)
+        mod = builder.module
+
+        def fn(name: str, ret: Any, argtys: list[Any]) -> Any:
+            return cgutils.get_or_insert_function(mod, ir.FunctionType(ret, argtys), name)
+
+        n8 = f"v{_LANES}"
+        sqrt = fn(f"llvm.sqrt.{n8}f64", vd, [vd])
+        fma = fn(f"llvm.fma.{n8}f64", vd, [vd, vd, vd])
+        mload = fn(f"llvm.masked.load.{n8}f64.p0", vd, [vd.as_pointer(), i32, vm, vd])
+        mstore = fn(f"llvm.masked.store.{n8}f64.p0", ir.VoidType(),
+                    [vd, vd.as_pointer(), i32, vm])  # fmt: skip
+        zeros = ir.Constant(ir.VectorType(i32, _LANES), [0] * _LANES)
+
+        def splat(v: Any, vty: Any) -> Any:
+            t = builder.insert_element(ir.Constant(vty, ir.Undefined), v, ir.Constant(i32, 0))
+            return builder.shuffle_vector(t, t, zeros)
+
+        def c(v: float) -> Any:
+            return ir.Constant(vd, [float(v)] * _LANES)
+
+        def fmadd(x: Any, y: Any, z: Any) -> Any:
+            return builder.call(fma, [x, y, z])
+
+        av, r0v, icv = splat(a_, vd), splat(r0_, vd), splat(ic_, vd)
+        nbv = builder.fneg(splat(b_, vd))
+        lanes = ir.Constant(vi, list(range(_LANES)))
+        align = ir.Constant(i32, 8)
+        entry = builder.block
+        cond_bb = builder.append_basic_block("glanes.cond")
+        body_bb = builder.append_basic_block("glanes.body")
+        end_bb = builder.append_basic_block("glanes.end")
+        builder.branch(cond_bb)
+        builder.position_at_end(cond_bb)
+        k = builder.phi(i64)
+        k.add_incoming(ir.Constant(i64, 0), entry)
+        builder.cbranch(builder.icmp_signed("<", k, w_), body_bb, end_bb)
+        builder.position_at_end(body_bb)
+        live = builder.icmp_signed("<", lanes, splat(builder.sub(w_, k), vi))
+        pk = cgutils.get_item_pointer2(
+            context, builder, data=g_a.data, shape=cgutils.unpack_tuple(builder, g_a.shape),
+            strides=cgutils.unpack_tuple(builder, g_a.strides), layout=tg.layout, inds=[k],
+            wraparound=False, boundscheck=False,
+        )  # fmt: skip
+        vp = builder.bitcast(pk, vd.as_pointer())
+        d2 = builder.call(mload, [vp, align, live, c(1.0)])
+        t = builder.fsub(builder.call(sqrt, [d2]), r0v)
+        e = builder.fmul(builder.fmul(t, t), icv)
+        # exp_neg(e), as compiled with contraction
+        big = builder.fcmp_ordered(">", e, c(E_MAX))
+        y = builder.select(big, c(-E_MAX), builder.fneg(e))
+        kf = builder.fsub(fmadd(y, c(LOG2E), c(_ROUND)), c(_ROUND))
+        nkf = builder.fneg(kf)
+        s = fmadd(nkf, c(LN2_LO), fmadd(nkf, c(LN2_HI), y))
+        poly = fmadd(s, c(C13), c(C12))
+        for ck in (C11, C10, C9, C8, C7, C6, C5, C4, C3, C2, 1.0, 1.0):
+            poly = fmadd(s, poly, c(ck))
+        ki = builder.fptosi(kf, vi)
+        bits = builder.shl(builder.add(ki, ir.Constant(vi, [1023] * _LANES)),
+                           ir.Constant(vi, [52] * _LANES))  # fmt: skip
+        ex = builder.select(big, c(0.0), builder.fmul(poly, builder.bitcast(bits, vd)))
+        builder.call(mstore, [fmadd(nbv, ex, av), vp, align, live])
+        latch = builder.block
+        k.add_incoming(builder.add(k, ir.Constant(i64, _LANES)), latch)
+        builder.branch(cond_bb)
+        builder.position_at_end(end_bb)
+        return context.get_dummy_value()
+
+    return types.void(g, w, a, b, r0, inv_c), codegen

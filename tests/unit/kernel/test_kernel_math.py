@@ -11,7 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from swarm_guidance.kernel_math import E_MAX, add4, exp_neg, row_neighbours, row_sums
+from swarm_guidance.kernel_math import (
+    E_MAX,
+    add4,
+    exp_neg,
+    g_over_lanes,
+    row_neighbours,
+    row_sums,
+)
 
 
 @njit(cache=False, error_model="numpy")
@@ -245,3 +252,43 @@ def test_row_neighbours_is_the_scalar_test_bit_for_bit(n, seed, r):
     assert np.array_equal(e0, e1)
     assert np.array_equal(j0, j1)
     assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
+
+
+@njit(cache=False, error_model="numpy", fastmath={"contract"})
+def _g_scalar_contracted(g, w, a, b, r0, inv_c):
+    """The kernel's g loop before g_over_lanes: exp_neg contracted by LLVM, 4 lanes."""
+    for k in range(w):
+        t = math.sqrt(g[k]) - r0
+        g[k] = a - b * exp_neg((t * t) * inv_c)
+
+
+@njit(cache=False, error_model="numpy")
+def _g_lanes(g, w, a, b, r0, inv_c):
+    g_over_lanes(g, w, a, b, r0, inv_c)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 300))
+def test_g_over_lanes_is_the_contracted_scalar_loop_bit_for_bit(seed, w):
+    """g_over_lanes gives the values of the scalar loop compiled with contraction, bit for
+    bit, for d2 from 0 to far beyond r_sen^2, any gains, and every tail length; past w the
+    buffer is untouched."""
+    rng = np.random.default_rng(seed)
+    d2 = rng.uniform(0.0, 4000.0, w + 9) * 10.0 ** rng.integers(-6, 4, w + 9)
+    d2[rng.integers(0, w + 9, 3)] = 0.0
+    a, b = rng.uniform(0.1, 5.0), rng.uniform(1.0, 200.0)
+    r0, inv_c = rng.uniform(0.0, 30.0), 1.0 / rng.uniform(0.5, 200.0)
+    want, got = d2.copy(), d2.copy()
+    _g_scalar_contracted(want, w, a, b, r0, inv_c)
+    _g_lanes(got, w, a, b, r0, inv_c)
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
+    assert np.array_equal(got[w:].view(np.int64), d2[w:].view(np.int64))
+
+
+def test_g_over_lanes_on_a_million_values():
+    rng = np.random.default_rng(11)
+    d2 = np.concatenate([rng.uniform(0.0, 3600.0, 1_000_000), [0.0, 5e-324, 1e-300, 1e300]])
+    want, got = d2.copy(), d2.copy()
+    _g_scalar_contracted(want, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0)
+    _g_lanes(got, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0)
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
