@@ -55,11 +55,13 @@ second on the thesis scenarios).
 
 λ2 and V are not needed by the dynamics: they are computed from the logged samples,
 compiled, with the formulas of :func:`swarm_guidance.energy.energy` (equal to rounding), and
-λ2 as :func:`swarm_guidance.graph.lambda2` computes it (dense up to graph.DENSE_LAMBDA2_MAX
-agents, compiled; sparse above, by that function itself, after the loop: :func:`diagnostics`).
-λ2 depends on the graph alone, which changes at few logged samples: the dense diagnostics go
-through runs of samples in order and reuse the previous sample's λ2 where the Laplacian is
-the same (the same matrix gives the same value). A small swarm's run, on one core, is cut into
+λ2 as :func:`swarm_guidance.graph.lambda2` defines it (dense up to graph.DENSE_LAMBDA2_MAX
+agents; sparse above, after the loop, by the compiled LOBPCG of
+:mod:`swarm_guidance.kernel_fiedler` with graph.lambda2's tolerance and check, over the exact
+pairs of a Verlet list carried from sample to sample: :func:`diagnostics`). λ2 depends on
+the graph alone, which changes at few logged samples: the dense diagnostics go through runs
+of samples in order and reuse the previous sample's λ2 where the Laplacian is the same (the
+same matrix gives the same value). A small swarm's run, on one core, is cut into
 DIAG_PIECES pieces and each piece's samples are diagnosed on a worker thread beside the loop
 (which releases the GIL), the last piece's on all cores after it; otherwise they are diagnosed
 after the loop in DIAG_BLOCKS runs over the cores. λ2 is skipped (NaN) above
