@@ -29,14 +29,16 @@ From DIRECT_MAX_AGENTS agents the half list is cut into CHUNKS row ranges of abo
 numbers of candidate pairs (re-balanced when the list is rebuilt), each with its own
 accumulators, added in a fixed order afterwards, so the sums are grouped the same way whether
 the chunks run one after the other or on all cores (numba ``prange``): the result does not
-depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate
-without a branch (each written at the next free slot, which only a neighbour advances), g over
-the buffered neighbours in one SIMD loop, then the sums in list order, the neighbour's eight
-accumulators updated by two 4-lane adds (:func:`swarm_guidance.kernel_math.add4`, the same
-additions). The loop runs in pieces of about ADAPT_CHUNK_S and measures itself, using all
-cores only while that is faster (on a machine shared with other work, starting threads at
-every RK4 stage can cost more than it gains). Small swarms run on one core: per stage the work
-is a few microseconds, less than the cost of starting threads.
+depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate,
+eight at a time, each neighbour written at the next free slot
+(:func:`swarm_guidance.kernel_math.row_neighbours`), g over the buffered neighbours in one
+SIMD loop, then the sums in list order in 4-lane vectors
+(:func:`swarm_guidance.kernel_math.row_sums`: the row's own sums as two vectors, the
+neighbour's eight accumulators updated by two 4-lane adds; the same additions). The loop
+runs in pieces of about ADAPT_CHUNK_S and measures itself, using all cores only while that is
+faster (on a machine shared with other work, starting threads at every RK4 stage can cost
+more than it gains). Small swarms run on one core: per stage the work is a few
+microseconds, less than the cost of starting threads.
 
 The per-agent law (:func:`_agent_range`) computes the twelve terms in a loop without branches
 (the target term under a select, the gain function's factor worked out as
@@ -53,11 +55,13 @@ second on the thesis scenarios).
 
 λ2 and V are not needed by the dynamics: they are computed from the logged samples,
 compiled, with the formulas of :func:`swarm_guidance.energy.energy` (equal to rounding), and
-λ2 as :func:`swarm_guidance.graph.lambda2` computes it (dense up to graph.DENSE_LAMBDA2_MAX
-agents, compiled; sparse above, by that function itself, after the loop: :func:`diagnostics`).
-λ2 depends on the graph alone, which changes at few logged samples: the dense diagnostics go
-through runs of samples in order and reuse the previous sample's λ2 where the Laplacian is
-the same (the same matrix gives the same value). A small swarm's run, on one core, is cut into
+λ2 as :func:`swarm_guidance.graph.lambda2` defines it (dense up to graph.DENSE_LAMBDA2_MAX
+agents; sparse above, after the loop, by the compiled LOBPCG of
+:mod:`swarm_guidance.kernel_fiedler` with graph.lambda2's tolerance and check, over the exact
+pairs of a Verlet list carried from sample to sample: :func:`diagnostics`). λ2 depends on
+the graph alone, which changes at few logged samples: the dense diagnostics go through runs
+of samples in order and reuse the previous sample's λ2 where the Laplacian is the same (the
+same matrix gives the same value). A small swarm's run, on one core, is cut into
 DIAG_PIECES pieces and each piece's samples are diagnosed on a worker thread beside the loop
 (which releases the GIL), the last piece's on all cores after it; otherwise they are diagnosed
 after the loop in DIAG_BLOCKS runs over the cores. λ2 is skipped (NaN) above
@@ -82,8 +86,16 @@ from numpy.typing import NDArray
 from swarm_guidance import graph
 from swarm_guidance.control import Controls, obstacle_set
 from swarm_guidance.energy import Energy
-from swarm_guidance.kernel_cells import half_list, half_to_pairs, pairs_cells
-from swarm_guidance.kernel_math import _bits_to_float, add4, exp_neg
+from swarm_guidance.kernel_cells import half_list, pairs_cells
+from swarm_guidance.kernel_fiedler import BLOCK as FIEDLER_BLOCK
+from swarm_guidance.kernel_fiedler import connected, fiedler, neighbour_rows
+from swarm_guidance.kernel_math import (
+    _bits_to_float,
+    exp_neg,
+    g_over_lanes,
+    row_neighbours,
+    row_sums,
+)
 from swarm_guidance.params import ControllerParams
 from swarm_guidance.potentials import C0
 from swarm_guidance.service.setpoints import Setpoints, VehicleLimits
@@ -120,6 +132,11 @@ PROBE_FRACTION = 8
 DIAG_PIECES = 8
 #: Verlet skin as a fraction of the sensing range.
 SKIN_FRACTION = 0.05
+#: The large-swarm diagnostics: runs of logged samples (each in order, with its own Verlet
+#: list and λ2 warm start; the runs on the cores) and the skin of their Verlet lists, as a
+#: fraction of the sensing range (logged samples lie further apart than RK4 steps).
+SPARSE_DIAG_BLOCKS = 2
+SPARSE_DIAG_SKIN_FRACTION = 0.1
 #: Steps per call into the compiled loop when a progress callback is given.
 PROGRESS_CHUNKS = 200
 
@@ -186,17 +203,14 @@ def pack_params(params: ControllerParams) -> tuple[Array, NDArray[np.int64]]:
 # --------------------------------------------------------------------------- pair sums
 
 
-@njit(cache=True, error_model="numpy", fastmath={"contract"})
+@njit(cache=True, error_model="numpy")
 def _g_over(g: Array, w: int, p: Array) -> None:
     """g[k] = g(r)/r = a - b exp(-(sqrt(d2) - r0)^2 / c) in place over g[0:w] (the d2 of
-    neighbours), in one SIMD loop without a branch (:func:`swarm_guidance.kernel_math.exp_neg`,
-    its Horner steps contracted to fused multiply-adds: within 1 ulp still; 1/c as a
-    reciprocal). Contraction only here: the d2 of the neighbour test are computed without."""
-    a, b, r0 = p[P_A], p[P_B], p[P_R0]
-    inv_c = 1.0 / p[P_C]
-    for k in range(w):
-        t = math.sqrt(g[k]) - r0
-        g[k] = a - b * exp_neg((t * t) * inv_c)
+    neighbours), eight lanes at a time (:func:`swarm_guidance.kernel_math.g_over_lanes`:
+    :func:`swarm_guidance.kernel_math.exp_neg` with its Horner steps contracted to fused
+    multiply-adds, within 1 ulp still; 1/c as a reciprocal). Contraction only here: the d2
+    of the neighbour test are computed without."""
+    g_over_lanes(g, w, p[P_A], p[P_B], p[P_R0], 1.0 / p[P_C])  # type: ignore[call-arg]
 
 
 @njit(cache=True, error_model="numpy")
@@ -237,9 +251,10 @@ def _rows(
 
     The chunk is done in three passes so that the costly part compiles to long SIMD loops:
     the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
-    from the chunk's first candidate position on (without a branch: every candidate is
-    written at the next free slot, which only a neighbour advances); then g over that whole
-    buffer, in place (:func:`_g_over`); then the sums are added in list order.
+    from the chunk's first candidate position on, eight candidates at a time
+    (:func:`swarm_guidance.kernel_math.row_neighbours`: masked gathers, compress-stores);
+    then g over that whole buffer, in place (:func:`_g_over`); then the sums are added in
+    list order, a row at a time (:func:`swarm_guidance.kernel_math.row_sums`).
     """
     n = x.shape[0]
     for i in range(n):
@@ -255,50 +270,14 @@ def _rows(
     g = bd[first:]
     w = 0
     for i in range(i0, i1):
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        for q in range(start[i], start[i + 1]):
-            # Unsigned: numba adds no negative-index wraparound to x[j, .] and acc[c, j, .].
-            j = np.uint64(items[q])
-            dx = xi - x[j, 0]
-            dy = yi - x[j, 1]
-            dz = zi - x[j, 2]
-            d2 = dx * dx + dy * dy + dz * dz
-            js[w] = j
-            g[w] = d2
-            w += 1 if d2 <= rs2 else 0
+        w = row_neighbours(x, items, js, g, i, start[i], start[i + 1], w, rs2)  # type: ignore[call-arg]
         rowend[i] = w
     md = _min_of(g, w) if want_min else np.inf
     _g_over(g, w, p)
     k0 = 0
     for i in range(i0, i1):
-        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-        txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
-        fx = fy = fz = sx = sy = sz = su = 0.0
         k1 = rowend[i]
-        for k in range(k0, k1):
-            j = np.uint64(js[k])
-            go = g[k]
-            wx = go * (xi - x[j, 0])
-            wy = go * (yi - x[j, 1])
-            wz = go * (zi - x[j, 2])
-            fx += wx
-            fy += wy
-            fz += wz
-            sx += x[j, 3]
-            sy += x[j, 4]
-            sz += x[j, 5]
-            su += x[j, 6]
-            # acc[c, j] += (-wx, -wy, -wz, T_i, u_i, 1): two 4-lane adds, the same sums.
-            add4(acc, c, j, 0, -wx, -wy, -wz, txi)  # type: ignore[call-arg]
-            add4(acc, c, j, 4, tyi, tzi, ui, 1.0)
-        acc[c, i, 0] += fx
-        acc[c, i, 1] += fy
-        acc[c, i, 2] += fz
-        acc[c, i, 3] += sx
-        acc[c, i, 4] += sy
-        acc[c, i, 5] += sz
-        acc[c, i, 6] += su
-        acc[c, i, 7] += k1 - k0
+        row_sums(x, g, js, acc, c, i, k0, k1)  # type: ignore[call-arg]
         k0 = k1
     return md
 
@@ -1372,19 +1351,91 @@ def _diagnostics_dense(
                          blk * n_log // nb, (blk + 1) * n_log // nb)  # fmt: skip
 
 
+@njit(cache=True, nogil=True, error_model="numpy")
+def _diagnostics_sparse_run(
+    R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
+    c0: float, want_lambda2: bool, skin: float, tol_rel: float, maxiter: int, X: Array,
+    out: Array, k0: int, k1: int,
+) -> None:  # fmt: skip
+    """K, J_H, J_F, J_T and λ2 of the logged samples k0..k1-1, in order, into out[k0:k1]
+    (out (K, 5), the dense diagnostics' layout), for a large swarm.
+
+    The pairs of each sample are those of a half Verlet list at r_sen + skin carried from
+    sample to sample (rebuilt, as in the loop, once an agent has moved more than 0.45 skin
+    relative to the swarm's mean displacement since the build) put to the exact test: the
+    pairs of :func:`half_list` at r_sen, in the same order, so J_F is summed as over
+    :func:`swarm_guidance.kernel_cells.half_to_pairs`. λ2: 0.0 if the graph is disconnected, else
+    :func:`swarm_guidance.kernel_fiedler.fiedler` with tol = tol_rel times the largest
+    degree, from the block X (b, n) (updated: each sample starts from the last one's
+    vectors); NaN where that solve missed its check (the caller solves those again).
+    """
+    n = u.shape[1]
+    rs = p[P_RSEN]
+    rs2 = rs * rs
+    Rb = np.zeros((n, 3))
+    cstart = np.zeros(n + 1, dtype=np.int64)
+    citems = np.empty(0, dtype=np.int64)
+    hstart = np.zeros(n + 1, dtype=np.int64)
+    hitems = np.empty(0, dtype=np.int64)
+    built = False
+    for k in range(k0, k1):
+        Rk = R[k]
+        if not built or _moved_too_far(Rk, Rb, 0.45 * skin):
+            Rb[:, :] = Rk
+            cstart, citems = half_list(Rb, rs + skin)
+            hitems = np.empty(citems.shape[0], dtype=np.int64)
+            built = True
+        w = 0
+        jf = 0.0
+        for i in range(n):
+            hstart[i] = w
+            xi, yi, zi = Rk[i, 0], Rk[i, 1], Rk[i, 2]
+            for q in range(cstart[i], cstart[i + 1]):
+                j = citems[q]
+                dx = xi - Rk[j, 0]
+                dy = yi - Rk[j, 1]
+                dz = zi - Rk[j, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                if d2 <= rs2:
+                    hitems[w] = j
+                    w += 1
+                    jf += _pair_energy(math.sqrt(d2), p, c0)
+        hstart[n] = w
+        _node_parts(Rk, T[k], u[k], targets[k], informed, out[k])
+        out[k, 2] = jf
+        if not want_lambda2:
+            out[k, 4] = np.nan
+            continue
+        if n < 2:
+            out[k, 4] = 0.0
+            continue
+        indptr, indices = neighbour_rows(n, hstart, hitems[:w])
+        if not connected(indptr, indices):
+            out[k, 4] = 0.0
+            continue
+        dmax = 0
+        for i in range(n):
+            dmax = max(dmax, indptr[i + 1] - indptr[i])
+        lam, _ = fiedler(indptr, indices, X, tol_rel * dmax, maxiter)
+        out[k, 4] = lam
+
+
 @njit(cache=True, parallel=True, error_model="numpy")
 def _diagnostics_sparse(
     R: Array, T: Array, u: Array, targets: Array, informed: NDArray[np.bool_], p: Array,
-    c0: float, out: Array,
+    c0: float, want_lambda2: bool, skin: float, tol_rel: float, maxiter: int, X: Array,
+    out: Array,
 ) -> None:  # fmt: skip
-    """K, J_H, J_F and J_T of every logged sample into out[:, 0:4], the samples spread over
-    the cores; pairs from the cell list (:func:`half_list` at r_sen, the exact test), so
-    memory is O(n k) per core."""
-    for k in prange(u.shape[0]):
-        Rk = np.ascontiguousarray(R[k])
-        start, items = half_list(Rk, p[P_RSEN])
-        _energy_pairs(Rk, T[k], u[k], targets[k], informed, half_to_pairs(start, items), p,
-                      c0, out[k])  # fmt: skip
+    """:func:`_diagnostics_sparse_run` over every logged sample, cut into X.shape[0] runs of
+    samples (SPARSE_DIAG_BLOCKS, a fixed number, so that the warm starts and so the values
+    do not depend on the number of cores) spread over the cores; X (blocks, b, n) the start
+    of each run."""
+    n_log = u.shape[0]
+    nb = X.shape[0]
+    for blk in prange(nb):
+        _diagnostics_sparse_run(R, T, u, targets, informed, p, c0, want_lambda2, skin,
+                                tol_rel, maxiter, X[blk], out, blk * n_log // nb,
+                                (blk + 1) * n_log // nb)  # fmt: skip
 
 
 def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> None:
@@ -1392,35 +1443,35 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
 
     Compiled and spread over the cores, with the formulas of energy.energy (equal to
     rounding): up to graph.DENSE_LAMBDA2_MAX agents with λ2 from a dense Laplacian as
-    graph.lambda2 does; above, over cell-list pairs, and λ2 by graph.lambda2 itself (sparse,
-    warm-started from one sample to the next).
+    graph.lambda2 does; above, over the exact pairs of a Verlet list carried from sample to
+    sample, and λ2 as graph.lambda2 defines it (0 when disconnected, else LOBPCG with its
+    tolerance and residual check) by the compiled :func:`swarm_guidance.kernel_fiedler.fiedler`,
+    warm-started from one sample to the next; a sample whose solve misses the check is
+    solved again by graph.lambda2 itself.
     """
     n = traj.R.shape[1]
     params = problem.params
     targets = np.ascontiguousarray(problem.waypoints_m[traj.waypoint_index], dtype=np.float64)
+    p, _ = pack_params(params)
+    gn, ag = params.gains, params.agent
+    c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
+    n_log = traj.t.shape[0]
+    out = np.zeros((n_log, 5))
     if n <= graph.DENSE_LAMBDA2_MAX:
-        p, _ = pack_params(params)
-        gn, ag = params.gains, params.agent
-        c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
-        out = np.zeros((traj.t.shape[0], 5))
         _diagnostics_dense(traj.R, traj.T, traj.u, targets, problem.informed, p, c0,
                            bool(lambda2), out)  # fmt: skip
         _fill(traj, out)
         return
-    p, _ = pack_params(params)
-    gn, ag = params.gains, params.agent
-    c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
-    out = np.zeros((traj.t.shape[0], 4))
-    _diagnostics_sparse(traj.R, traj.T, traj.u, targets, problem.informed, p, c0, out)
-    traj.K_[:], traj.J_H[:], traj.J_F[:], traj.J_T[:] = out.T
-    traj.V[:] = out[:, 0] + out[:, 1] + out[:, 2] + out[:, 3]
-    if not lambda2:
-        traj.lambda2[:] = np.nan
-        return
-    warm = graph.Lambda2Warm()
-    for k in range(traj.t.shape[0]):
-        pairs = pairs_cells(traj.R[k], ag.sensing_range)
-        traj.lambda2[k] = graph.lambda2(n, pairs, warm)
+    nb = max(1, min(SPARSE_DIAG_BLOCKS, n_log))
+    X = np.empty((nb, FIEDLER_BLOCK, n))
+    X[:] = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, n))
+    skin = SPARSE_DIAG_SKIN_FRACTION * ag.sensing_range
+    _diagnostics_sparse(traj.R, traj.T, traj.u, targets, problem.informed, p, c0, bool(lambda2),
+                        skin, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER, X, out)  # fmt: skip
+    if lambda2:
+        for k in np.flatnonzero(np.isnan(out[:, 4])):
+            out[k, 4] = graph.lambda2(n, pairs_cells(traj.R[k], ag.sensing_range))
+    _fill(traj, out)
 
 
 def kernel_energy(

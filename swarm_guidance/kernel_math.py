@@ -107,3 +107,335 @@ def add4(typingctx: Any, arr: Any, c: Any, j: Any, m0: Any, v0: Any, v1: Any, v2
         return context.get_dummy_value()
 
     return types.void(arr, c, j, m0, v0, v1, v2, v3), codegen
+
+
+@intrinsic
+def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, k0: Any,
+             k1: Any) -> Any:  # fmt: skip
+    """The pair sums of one row of the half-list pass, in 4-lane vectors.
+
+    For the neighbours j = js[k], k0 <= k < k1, of agent i with g(r)/r = g[k]: with
+    w = g[k] (R_i - R_j), F_i += w, S_i += T_j, sum u_i += u_j, each from 0 over the row and
+    then added to acc[c, i] (degree += k1 - k0), and acc[c, j] += (-w, T_i, u_i, 1). x: (n, 8)
+    C-contiguous packed state (R, T, u, 0 per row); g (m,) float64, js (m,) int64; acc
+    (n_chunks, n, 8) C-contiguous. No bounds check: indices must be in range.
+
+    The same IEEE operations, on the same operands and in the same order, as the scalar loop
+    they replace (each lane of a vector add is the scalar add): the row's own sums are kept
+    as two vectors (F, S_x) and (S_y, S_z, sum u, -), the neighbour's two scatter vectors are
+    (-w, T_ix) (one blend) and (T_iy, T_iz, u_i, 1) (the same for the whole row), so that no
+    vector is put together from scalars at each pair. No fused multiply-add (no fast-math
+    flag): the products and sums round as the scalar code's. Only the sign and payload of a
+    NaN may differ (LLVM does not keep them).
+    """
+    for a, nd in ((x, 2), (acc, 3)):
+        if not (isinstance(a, types.Array) and a.ndim == nd and a.dtype == types.float64
+                and a.layout == "C"):  # fmt: skip
+            return None
+    if not (isinstance(g, types.Array) and g.ndim == 1 and g.dtype == types.float64):
+        return None
+    if not (isinstance(js, types.Array) and js.ndim == 1 and isinstance(js.dtype, types.Integer)):
+        return None
+    if not all(isinstance(t, types.Integer) for t in (c, i, k0, k1)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        tx, tg, tjs, tacc = signature.args[0:4]
+        x_a = context.make_array(tx)(context, builder, args[0])
+        g_a = context.make_array(tg)(context, builder, args[1])
+        js_a = context.make_array(tjs)(context, builder, args[2])
+        acc_a = context.make_array(tacc)(context, builder, args[3])
+        ints = zip(args[4:8], signature.args[4:8], strict=True)
+        c_, i_, k0_, k1_ = (context.cast(builder, v, t, types.intp) for v, t in ints)
+        dbl = ir.DoubleType()
+        vty = ir.VectorType(dbl, 4)
+        i32 = ir.IntType(32)
+
+        def ptr(ary: Any, aty: Any, inds: list[Any]) -> Any:
+            return cgutils.get_item_pointer2(
+                context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+                strides=cgutils.unpack_tuple(builder, ary.strides), layout=aty.layout,
+                inds=inds, wraparound=False, boundscheck=False,
+            )  # fmt: skip
+
+        def vptr(p: Any, off: int) -> Any:
+            if off:
+                p = builder.gep(p, [ir.Constant(ir.IntType(64), off)])
+            return builder.bitcast(p, vty.as_pointer())
+
+        zero_i = ir.Constant(cgutils.intp_t, 0)
+        pi = ptr(x_a, tx, [i_, zero_i])
+        vi = builder.load(vptr(pi, 0), align=8)  # (x_i, y_i, z_i, T_ix)
+        bi = builder.load(vptr(pi, 4), align=8)  # (T_iy, T_iz, u_i, 0)
+        sc2 = builder.insert_element(bi, ir.Constant(dbl, 1.0), ir.Constant(i32, 3))
+        txb = builder.shuffle_vector(vi, vi, ir.Constant(ir.VectorType(i32, 4), [3, 3, 3, 3]))
+        own_mask = ir.Constant(ir.VectorType(i32, 4), [0, 1, 2, 7])
+        vzero = ir.Constant(vty, [0.0, 0.0, 0.0, 0.0])
+
+        entry = builder.block
+        cond_bb = builder.append_basic_block("rowsums.cond")
+        body_bb = builder.append_basic_block("rowsums.body")
+        end_bb = builder.append_basic_block("rowsums.end")
+        builder.branch(cond_bb)
+        builder.position_at_end(cond_bb)
+        k = builder.phi(cgutils.intp_t)
+        F = builder.phi(vty)
+        S = builder.phi(vty)
+        k.add_incoming(k0_, entry)
+        F.add_incoming(vzero, entry)
+        S.add_incoming(vzero, entry)
+        builder.cbranch(builder.icmp_signed("<", k, k1_), body_bb, end_bb)
+        builder.position_at_end(body_bb)
+        j = context.cast(builder, builder.load(ptr(js_a, tjs, [k])), tjs.dtype, types.intp)
+        go = builder.load(ptr(g_a, tg, [k]))
+        pj = ptr(x_a, tx, [j, zero_i])
+        aj = builder.load(vptr(pj, 0), align=8)  # (x_j, y_j, z_j, T_jx)
+        bj = builder.load(vptr(pj, 4), align=8)  # (T_jy, T_jz, u_j, 0)
+        gob = builder.insert_element(ir.Constant(vty, ir.Undefined), go, ir.Constant(i32, 0))
+        gob = builder.shuffle_vector(gob, gob, ir.Constant(ir.VectorType(i32, 4), [0, 0, 0, 0]))
+        w = builder.fmul(gob, builder.fsub(vi, aj))  # lanes 0-2: g (R_i - R_j)
+        F2 = builder.fadd(F, builder.shuffle_vector(w, aj, own_mask))
+        S2 = builder.fadd(S, bj)
+        sc1 = builder.shuffle_vector(builder.fneg(w), txb, own_mask)  # (-w, T_ix)
+        pa = ptr(acc_a, tacc, [c_, j, zero_i])
+        p0, p1 = vptr(pa, 0), vptr(pa, 4)
+        builder.store(builder.fadd(builder.load(p0, align=8), sc1), p0, align=8)
+        builder.store(builder.fadd(builder.load(p1, align=8), sc2), p1, align=8)
+        latch = builder.block
+        k.add_incoming(builder.add(k, ir.Constant(cgutils.intp_t, 1)), latch)
+        F.add_incoming(F2, latch)
+        S.add_incoming(S2, latch)
+        builder.branch(cond_bb)
+        builder.position_at_end(end_bb)
+        cnt = builder.sitofp(builder.sub(k1_, k0_), dbl)
+        S3 = builder.insert_element(S, cnt, ir.Constant(i32, 3))
+        pa = ptr(acc_a, tacc, [c_, i_, zero_i])
+        p0, p1 = vptr(pa, 0), vptr(pa, 4)
+        builder.store(builder.fadd(builder.load(p0, align=8), F), p0, align=8)
+        builder.store(builder.fadd(builder.load(p1, align=8), S3), p1, align=8)
+        return context.get_dummy_value()
+
+    return types.void(x, g, js, acc, c, i, k0, k1), codegen
+
+
+#: Lanes of :func:`row_neighbours` (AVX-512's width for doubles; on narrower hardware LLVM
+#: splits the vectors, and scalarises the masked gathers and compress-stores, with the same
+#: results).
+_LANES = 8
+
+
+@intrinsic
+def row_neighbours(typingctx: Any, x: Any, items: Any, js: Any, g: Any, i: Any, q0: Any,
+                   q1: Any, w: Any, rs2: Any) -> Any:  # fmt: skip
+    """The exact neighbour test of one row of the half-list pass, 8 candidates at a time.
+
+    For the candidates j = items[q], q0 <= q < q1, of agent i: d2 = dx*dx + dy*dy + dz*dz
+    with (dx, dy, dz) = R_i - R_j, as the scalar test computes it; each candidate with
+    d2 <= rs2 (a neighbour) is written, in list order, at the next free slot from w: js[w] =
+    j, g[w] = d2. Returns the next free slot. x: (n, 8) C-contiguous packed state (R first);
+    items, js (int64) and g (float64): contiguous 1-D. No bounds check: the caller's indices
+    must be in range and js, g have room for q1 - q0 more from w.
+
+    A masked load of the candidates' indices, masked gathers of their x, y, z, the d2 of the
+    eight lanes (the same operations as the scalar code, no fused multiply-add), the
+    neighbour mask, and two compress-stores of the neighbours' j and d2 at the free slot
+    (the scalar pass wrote every candidate there and only a neighbour advanced it; the slots
+    that end up in use hold the same values).
+    """
+    if not (isinstance(x, types.Array) and x.ndim == 2 and x.dtype == types.float64
+            and x.layout == "C"):  # fmt: skip
+        return None
+    for a, dt in ((items, types.int64), (js, types.int64), (g, types.float64)):
+        if not (isinstance(a, types.Array) and a.ndim == 1 and a.dtype == dt):
+            return None
+    if not all(isinstance(t, types.Integer) for t in (i, q0, q1, w)):
+        return None
+    if not isinstance(rs2, types.Float):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        tx, titems, tjs, tg = signature.args[0:4]
+        x_a = context.make_array(tx)(context, builder, args[0])
+        it_a = context.make_array(titems)(context, builder, args[1])
+        js_a = context.make_array(tjs)(context, builder, args[2])
+        g_a = context.make_array(tg)(context, builder, args[3])
+        ints = zip(args[4:8], signature.args[4:8], strict=True)
+        i_, q0_, q1_, w_ = (context.cast(builder, v, t, types.intp) for v, t in ints)
+        rs2_ = context.cast(builder, args[8], signature.args[8], types.float64)
+        i64, i32, dbl = ir.IntType(64), ir.IntType(32), ir.DoubleType()
+        vd, vi = ir.VectorType(dbl, _LANES), ir.VectorType(i64, _LANES)
+        vm = ir.VectorType(ir.IntType(1), _LANES)
+        vp = ir.VectorType(ir.PointerType(dbl), _LANES)
+        mod = builder.module
+
+        def ptr(ary: Any, aty: Any, inds: list[Any]) -> Any:
+            return cgutils.get_item_pointer2(
+                context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+                strides=cgutils.unpack_tuple(builder, ary.strides), layout=aty.layout,
+                inds=inds, wraparound=False, boundscheck=False,
+            )  # fmt: skip
+
+        def splat(v: Any, vty: Any) -> Any:
+            t = builder.insert_element(ir.Constant(vty, ir.Undefined), v, ir.Constant(i32, 0))
+            return builder.shuffle_vector(t, t, ir.Constant(ir.VectorType(i32, _LANES),
+                                                            [0] * _LANES))  # fmt: skip
+
+        def fn(name: str, ret: Any, argtys: list[Any]) -> Any:
+            return cgutils.get_or_insert_function(mod, ir.FunctionType(ret, argtys), name)
+
+        n8 = f"v{_LANES}"
+        gather = fn(f"llvm.masked.gather.{n8}f64.{n8}p0", vd, [vp, i32, vm, vd])
+        mload = fn(f"llvm.masked.load.{n8}i64.p0", vi, [vi.as_pointer(), i32, vm, vi])
+        cstore_d = fn(f"llvm.masked.compressstore.{n8}f64", ir.VoidType(),
+                      [vd, dbl.as_pointer(), vm])  # fmt: skip
+        cstore_i = fn(f"llvm.masked.compressstore.{n8}i64", ir.VoidType(),
+                      [vi, i64.as_pointer(), vm])  # fmt: skip
+        mtype = ir.IntType(_LANES)
+        ctpop = fn(f"llvm.ctpop.i{_LANES}", mtype, [mtype])
+        zero = ir.Constant(cgutils.intp_t, 0)
+        pi = ptr(x_a, tx, [i_, zero])
+        ri = [builder.load(builder.gep(pi, [ir.Constant(i64, m)]) if m else pi)
+              for m in range(3)]  # fmt: skip
+        vri = [splat(v, vd) for v in ri]
+        vrs2 = splat(rs2_, vd)
+        vbase = splat(builder.ptrtoint(ptr(x_a, tx, [zero, zero]), i64), vi)
+        vstride = splat(cgutils.unpack_tuple(builder, x_a.strides)[0], vi)
+        lanes = ir.Constant(vi, list(range(_LANES)))
+        align = ir.Constant(i32, 8)
+
+        entry = builder.block
+        cond_bb = builder.append_basic_block("rowneighbours.cond")
+        body_bb = builder.append_basic_block("rowneighbours.body")
+        end_bb = builder.append_basic_block("rowneighbours.end")
+        builder.branch(cond_bb)
+        builder.position_at_end(cond_bb)
+        q = builder.phi(i64)
+        wp = builder.phi(i64)
+        q.add_incoming(q0_, entry)
+        wp.add_incoming(w_, entry)
+        builder.cbranch(builder.icmp_signed("<", q, q1_), body_bb, end_bb)
+        builder.position_at_end(body_bb)
+        live = builder.icmp_signed("<", lanes, splat(builder.sub(q1_, q), vi))
+        pit = builder.bitcast(ptr(it_a, titems, [q]), vi.as_pointer())
+        idx = builder.call(mload, [pit, align, live, ir.Constant(vi, [0] * _LANES)])
+        addr = builder.add(vbase, builder.mul(idx, vstride))
+        d = []
+        for m in range(3):
+            am = builder.add(addr, ir.Constant(vi, [8 * m] * _LANES)) if m else addr
+            col = builder.call(gather, [builder.inttoptr(am, vp), align, live,
+                                        ir.Constant(vd, [0.0] * _LANES)])  # fmt: skip
+            d.append(builder.fsub(vri[m], col))
+        d2 = builder.fadd(builder.fadd(builder.fmul(d[0], d[0]), builder.fmul(d[1], d[1])),
+                          builder.fmul(d[2], d[2]))  # fmt: skip
+        nb = builder.and_(live, builder.fcmp_ordered("<=", d2, vrs2))
+        builder.call(cstore_i, [idx, ptr(js_a, tjs, [wp]), nb])
+        builder.call(cstore_d, [d2, ptr(g_a, tg, [wp]), nb])
+        cnt = builder.zext(builder.call(ctpop, [builder.bitcast(nb, mtype)]), i64)
+        latch = builder.block
+        q.add_incoming(builder.add(q, ir.Constant(i64, _LANES)), latch)
+        wp.add_incoming(builder.add(wp, cnt), latch)
+        builder.branch(cond_bb)
+        builder.position_at_end(end_bb)
+        return wp
+
+    return types.int64(x, items, js, g, i, q0, q1, w, rs2), codegen
+
+
+@intrinsic
+def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c: Any) -> Any:
+    """g[k] = a - b exp_neg((sqrt(g[k]) - r0)^2 inv_c) in place over g[0:w], eight lanes at
+    a time (the tail under a mask): the kernel's g(r)/r over the buffered d2 of neighbours.
+
+    The same operations as :func:`exp_neg` compiled with contraction (``fastmath=
+    {"contract"}``), where LLVM fuses every product that feeds a sum: the reduction
+    ``y LOG2E + ROUND``, the two steps ``y - k LN2_HI - k LN2_LO``, the thirteen Horner
+    steps and ``a - b e`` as fused multiply-adds (seventeen per element, as counted in the
+    compiled scalar loop), the other operations as written; so the values are those of that
+    loop bit for bit (tested), in 8-lane vectors where LLVM chose four. g: contiguous 1-D
+    float64; w <= g.shape[0]. On hardware without fused multiply-add the scalar loop would
+    not be contracted; this one still is (in software).
+    """
+    if not (isinstance(g, types.Array) and g.ndim == 1 and g.dtype == types.float64):
+        return None
+    if not isinstance(w, types.Integer):
+        return None
+    if not all(isinstance(t, types.Float) for t in (a, b, r0, inv_c)):
+        return None
+
+    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
+        tg = signature.args[0]
+        g_a = context.make_array(tg)(context, builder, args[0])
+        w_ = context.cast(builder, args[1], signature.args[1], types.intp)
+        floats = zip(args[2:6], signature.args[2:6], strict=True)
+        a_, b_, r0_, ic_ = (context.cast(builder, v, t, types.float64) for v, t in floats)
+        i64, i32, dbl = ir.IntType(64), ir.IntType(32), ir.DoubleType()
+        vd, vi = ir.VectorType(dbl, _LANES), ir.VectorType(i64, _LANES)
+        vm = ir.VectorType(ir.IntType(1), _LANES)
+        mod = builder.module
+
+        def fn(name: str, ret: Any, argtys: list[Any]) -> Any:
+            return cgutils.get_or_insert_function(mod, ir.FunctionType(ret, argtys), name)
+
+        n8 = f"v{_LANES}"
+        sqrt = fn(f"llvm.sqrt.{n8}f64", vd, [vd])
+        fma = fn(f"llvm.fma.{n8}f64", vd, [vd, vd, vd])
+        mload = fn(f"llvm.masked.load.{n8}f64.p0", vd, [vd.as_pointer(), i32, vm, vd])
+        mstore = fn(f"llvm.masked.store.{n8}f64.p0", ir.VoidType(),
+                    [vd, vd.as_pointer(), i32, vm])  # fmt: skip
+        zeros = ir.Constant(ir.VectorType(i32, _LANES), [0] * _LANES)
+
+        def splat(v: Any, vty: Any) -> Any:
+            t = builder.insert_element(ir.Constant(vty, ir.Undefined), v, ir.Constant(i32, 0))
+            return builder.shuffle_vector(t, t, zeros)
+
+        def c(v: float) -> Any:
+            return ir.Constant(vd, [float(v)] * _LANES)
+
+        def fmadd(x: Any, y: Any, z: Any) -> Any:
+            return builder.call(fma, [x, y, z])
+
+        av, r0v, icv = splat(a_, vd), splat(r0_, vd), splat(ic_, vd)
+        nbv = builder.fneg(splat(b_, vd))
+        lanes = ir.Constant(vi, list(range(_LANES)))
+        align = ir.Constant(i32, 8)
+        entry = builder.block
+        cond_bb = builder.append_basic_block("glanes.cond")
+        body_bb = builder.append_basic_block("glanes.body")
+        end_bb = builder.append_basic_block("glanes.end")
+        builder.branch(cond_bb)
+        builder.position_at_end(cond_bb)
+        k = builder.phi(i64)
+        k.add_incoming(ir.Constant(i64, 0), entry)
+        builder.cbranch(builder.icmp_signed("<", k, w_), body_bb, end_bb)
+        builder.position_at_end(body_bb)
+        live = builder.icmp_signed("<", lanes, splat(builder.sub(w_, k), vi))
+        pk = cgutils.get_item_pointer2(
+            context, builder, data=g_a.data, shape=cgutils.unpack_tuple(builder, g_a.shape),
+            strides=cgutils.unpack_tuple(builder, g_a.strides), layout=tg.layout, inds=[k],
+            wraparound=False, boundscheck=False,
+        )  # fmt: skip
+        vp = builder.bitcast(pk, vd.as_pointer())
+        d2 = builder.call(mload, [vp, align, live, c(1.0)])
+        t = builder.fsub(builder.call(sqrt, [d2]), r0v)
+        e = builder.fmul(builder.fmul(t, t), icv)
+        # exp_neg(e), as compiled with contraction
+        big = builder.fcmp_ordered(">", e, c(E_MAX))
+        y = builder.select(big, c(-E_MAX), builder.fneg(e))
+        kf = builder.fsub(fmadd(y, c(LOG2E), c(_ROUND)), c(_ROUND))
+        nkf = builder.fneg(kf)
+        s = fmadd(nkf, c(LN2_LO), fmadd(nkf, c(LN2_HI), y))
+        poly = fmadd(s, c(C13), c(C12))
+        for ck in (C11, C10, C9, C8, C7, C6, C5, C4, C3, C2, 1.0, 1.0):
+            poly = fmadd(s, poly, c(ck))
+        ki = builder.fptosi(kf, vi)
+        bits = builder.shl(builder.add(ki, ir.Constant(vi, [1023] * _LANES)),
+                           ir.Constant(vi, [52] * _LANES))  # fmt: skip
+        ex = builder.select(big, c(0.0), builder.fmul(poly, builder.bitcast(bits, vd)))
+        builder.call(mstore, [fmadd(nbv, ex, av), vp, align, live])
+        latch = builder.block
+        k.add_incoming(builder.add(k, ir.Constant(i64, _LANES)), latch)
+        builder.branch(cond_bb)
+        builder.position_at_end(end_bb)
+        return context.get_dummy_value()
+
+    return types.void(g, w, a, b, r0, inv_c), codegen

@@ -11,7 +11,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from swarm_guidance.kernel_math import E_MAX, add4, exp_neg
+from swarm_guidance.kernel_math import (
+    E_MAX,
+    add4,
+    exp_neg,
+    g_over_lanes,
+    row_neighbours,
+    row_sums,
+)
 
 
 @njit(cache=False, error_model="numpy")
@@ -115,3 +122,173 @@ def test_add4_is_the_scalar_addition_lane_by_lane():
     _scatter(got, rows, vals, True)
     assert np.array_equal(want.view(np.int64), got.view(np.int64))
     assert np.array_equal(got[[0, 2]], start[[0, 2]])  # other planes untouched
+
+
+@njit(cache=False, error_model="numpy")
+def _row_sums_both(x, g, js, acc, c, rows, ends, vector):
+    """The sums pass of the kernel's _rows over the given rows, by row_sums or by the scalar
+    loop it replaces (the one before it, operation for operation)."""
+    k0 = 0
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        k1 = ends[r]
+        if vector:
+            row_sums(x, g, js, acc, c, i, k0, k1)
+        else:
+            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+            txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
+            fx = fy = fz = sx = sy = sz = su = 0.0
+            for k in range(k0, k1):
+                j = np.uint64(js[k])
+                go = g[k]
+                wx = go * (xi - x[j, 0])
+                wy = go * (yi - x[j, 1])
+                wz = go * (zi - x[j, 2])
+                fx += wx
+                fy += wy
+                fz += wz
+                sx += x[j, 3]
+                sy += x[j, 4]
+                sz += x[j, 5]
+                su += x[j, 6]
+                add4(acc, c, j, 0, -wx, -wy, -wz, txi)
+                add4(acc, c, j, 4, tyi, tzi, ui, 1.0)
+            acc[c, i, 0] += fx
+            acc[c, i, 1] += fy
+            acc[c, i, 2] += fz
+            acc[c, i, 3] += sx
+            acc[c, i, 4] += sy
+            acc[c, i, 5] += sz
+            acc[c, i, 6] += su
+            acc[c, i, 7] += k1 - k0
+        k0 = k1
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(2, 60), st.integers(0, 2**32 - 1), st.booleans())
+def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
+    """row_sums gives the accumulators of the scalar loop it replaced, bit for bit: rows of
+    random half lists (each neighbour j > i, rows in order, some empty), values of every
+    magnitude, and signed zeros, infinities and NaN where asked; other planes untouched.
+    NaN stays NaN in the same places (its sign and payload may differ: LLVM does not keep
+    them, e.g. it may swap the operands of an addition)."""
+    rng = np.random.default_rng(seed)
+    x = rng.normal(0.0, 1.0, (n, 8)) * 10.0 ** rng.integers(-5, 6, (n, 8))
+    x[:, 7] = 0.0
+    rows, ends, js = [], [], []
+    for i in range(n - 1):
+        nb = np.flatnonzero(rng.random(n - 1 - i) < rng.random()) + i + 1
+        rows.append(i)
+        js.extend(nb.tolist())
+        ends.append(len(js))
+    g = rng.normal(0.0, 1.0, len(js)) * 10.0 ** rng.integers(-8, 3, len(js))
+    if specials and len(js) > 3:
+        x[rng.integers(0, n, 3), rng.integers(0, 7, 3)] = -0.0
+        g[rng.integers(0, len(js), 2)] = -0.0
+        x[rng.integers(0, n), rng.integers(0, 7)] = np.inf
+        g[rng.integers(0, len(js))] = np.nan
+    js_a = np.array(js, dtype=np.int64)
+    start = rng.normal(0.0, 1.0, (3, n, 8))
+    start[1, rng.integers(0, n)] = -0.0
+    want, got = start.copy(), start.copy()
+    args = (x, g, js_a, 1, np.array(rows, dtype=np.int64), np.array(ends, dtype=np.int64))
+    _row_sums_both(args[0], args[1], args[2], want, *args[3:], False)
+    _row_sums_both(args[0], args[1], args[2], got, *args[3:], True)
+    nan = np.isnan(want)
+    assert np.array_equal(nan, np.isnan(got))
+    assert np.array_equal(want[~nan].view(np.int64), got[~nan].view(np.int64))
+    assert np.array_equal(got[[0, 2]].view(np.int64), start[[0, 2]].view(np.int64))
+
+
+@njit(cache=False, error_model="numpy")
+def _row_neighbours_both(x, start, items, bj, bd, rowend, rs2, vector):
+    """The test pass of the kernel's _rows over all rows, by row_neighbours or by the scalar
+    loop it replaces; returns the slots used."""
+    w = 0
+    for i in range(start.shape[0] - 1):
+        if vector:
+            w = row_neighbours(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
+        else:
+            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+            for q in range(start[i], start[i + 1]):
+                j = np.uint64(items[q])
+                dx = xi - x[j, 0]
+                dy = yi - x[j, 1]
+                dz = zi - x[j, 2]
+                d2 = dx * dx + dy * dy + dz * dz
+                bj[w] = j
+                bd[w] = d2
+                w += 1 if d2 <= rs2 else 0
+        rowend[i] = w
+    return w
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(1, 70), st.integers(0, 2**32 - 1), st.sampled_from([1.0, 2.0, 3.0, 5.0]))
+def test_row_neighbours_is_the_scalar_test_bit_for_bit(n, seed, r):
+    """row_neighbours keeps the neighbours the scalar test keeps, in the same slots with the
+    same d2, bit for bit: candidate rows of every length (tails of 0-7 lanes included) on a
+    coarse grid, so that many pairs lie exactly at the radius."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, 8))
+    x[:, 0:3] = rng.integers(-4, 5, (n, 3)) * 1.0
+    x[:, 3:7] = rng.normal(0.0, 1.0, (n, 4))
+    start = np.zeros(n + 1, dtype=np.int64)
+    items = []
+    for i in range(n):
+        cand = np.flatnonzero(rng.random(n - 1 - i) < rng.random()) + i + 1
+        items.extend(cand.tolist())
+        start[i + 1] = len(items)
+    items_a = np.array(items, dtype=np.int64)
+    out = []
+    for vector in (False, True):
+        bj = np.full(items_a.size, -1, dtype=np.int64)
+        bd = np.full(items_a.size, np.nan)
+        rowend = np.zeros(n, dtype=np.int64)
+        w = _row_neighbours_both(x, start, items_a, bj, bd, rowend, r * r, vector)
+        out.append((w, rowend, bj[:w], bd[:w]))
+    (w0, e0, j0, d0), (w1, e1, j1, d1) = out
+    assert w0 == w1
+    assert np.array_equal(e0, e1)
+    assert np.array_equal(j0, j1)
+    assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
+
+
+@njit(cache=False, error_model="numpy", fastmath={"contract"})
+def _g_scalar_contracted(g, w, a, b, r0, inv_c):
+    """The kernel's g loop before g_over_lanes: exp_neg contracted by LLVM, 4 lanes."""
+    for k in range(w):
+        t = math.sqrt(g[k]) - r0
+        g[k] = a - b * exp_neg((t * t) * inv_c)
+
+
+@njit(cache=False, error_model="numpy")
+def _g_lanes(g, w, a, b, r0, inv_c):
+    g_over_lanes(g, w, a, b, r0, inv_c)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(0, 300))
+def test_g_over_lanes_is_the_contracted_scalar_loop_bit_for_bit(seed, w):
+    """g_over_lanes gives the values of the scalar loop compiled with contraction, bit for
+    bit, for d2 from 0 to far beyond r_sen^2, any gains, and every tail length; past w the
+    buffer is untouched."""
+    rng = np.random.default_rng(seed)
+    d2 = rng.uniform(0.0, 4000.0, w + 9) * 10.0 ** rng.integers(-6, 4, w + 9)
+    d2[rng.integers(0, w + 9, 3)] = 0.0
+    a, b = rng.uniform(0.1, 5.0), rng.uniform(1.0, 200.0)
+    r0, inv_c = rng.uniform(0.0, 30.0), 1.0 / rng.uniform(0.5, 200.0)
+    want, got = d2.copy(), d2.copy()
+    _g_scalar_contracted(want, w, a, b, r0, inv_c)
+    _g_lanes(got, w, a, b, r0, inv_c)
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
+    assert np.array_equal(got[w:].view(np.int64), d2[w:].view(np.int64))
+
+
+def test_g_over_lanes_on_a_million_values():
+    rng = np.random.default_rng(11)
+    d2 = np.concatenate([rng.uniform(0.0, 3600.0, 1_000_000), [0.0, 5e-324, 1e-300, 1e300]])
+    want, got = d2.copy(), d2.copy()
+    _g_scalar_contracted(want, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0)
+    _g_lanes(got, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0)
+    assert np.array_equal(want.view(np.int64), got.view(np.int64))
