@@ -10,6 +10,7 @@ and sends setpoints. Faster than real time, and deterministic up to socket timin
 from __future__ import annotations
 
 import math
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -142,6 +143,11 @@ class FlyOptions:
     #: (:mod:`swarm_guidance.service.fly_workers`); ``ClosedLoop.sim`` and ``.runner`` are then
     #: not in this process.
     aircraft_processes: int = 0
+    #: With the aircraft in workers, the service takes in their telemetry while they step
+    #: (GuidanceService.prefetch) instead of all at its tick: the same records, but it costs
+    #: CPU time, so it pays only on a core the aircraft leave free. None: when this process
+    #: may use more cores than the workers and itself (os.sched_getaffinity).
+    early_telemetry: bool | None = None
 
     def __post_init__(self) -> None:
         if self.start not in START_KINDS:
@@ -276,8 +282,12 @@ class ClosedLoop:
         self._started_steps: int | None = None
         #: The time the aircraft in workers are flying to (the next tick's).
         self._upcoming_s = 0.0
-        if self._workers is not None:  # take in telemetry while the aircraft step
-            self._workers.serve_while_waiting(self.links.datagram_sockets(), self._prefetch)
+        if self._workers is not None:
+            early = opts.early_telemetry
+            if early is None:
+                early = len(os.sched_getaffinity(0)) > opts.aircraft_processes + 1
+            if early:  # take in telemetry while the aircraft step
+                self._workers.serve_while_waiting(self.links.datagram_sockets(), self._prefetch)
             self.service.after_sends = self._start_next
         self.recorder = FlightRecorder(self.config.informed, waypoints, opts.record_every)
         self.tick_compute_s: list[float] = []  # state estimate, law and setpoints

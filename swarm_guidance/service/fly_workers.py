@@ -59,9 +59,11 @@ if TYPE_CHECKING:
     from flight_sim.runner import RunnerConfig, SwarmRunner
     from flight_sim.sim import AircraftState, FlightSim
 
-#: How often the parent reads the sockets it serves while it waits on its children, s: about
-#: twenty times in a 250-aircraft period, a few in a 45-aircraft one.
+#: How often the parent reads the sockets it serves while it waits on its children: every
+#: quarter of the last advance's wall time, and at most every SERVE_PERIOD_S (s). Each round
+#: visits every socket with datagrams waiting, so more rounds cost more than they take in.
 SERVE_PERIOD_S = 0.002
+SERVE_ROUNDS = 4
 
 #: Each aircraft socket's receive buffer in a child, bytes (the kernel caps it at
 #: net.core.rmem_max). Between two reads a socket gets what the service sends it in one tick
@@ -337,6 +339,8 @@ class AircraftWorkers:
         #: Sockets served while waiting on the children (:meth:`serve_while_waiting`).
         self._selector: selectors.BaseSelector | None = None
         self._serve: Callable[[list[int]], None] | None = None
+        self._advance_t0 = 0.0
+        self._last_advance_s = 0.0  # wall time of the last advance, start to finish
         try:
             for w in self._workers:
                 self.dt_s = float(self._answer(w, "ready", START_TIMEOUT_S)[1])
@@ -359,15 +363,16 @@ class AircraftWorkers:
     def _wait(self, watch: list[Any], timeout_s: float) -> bool:
         """Whether any of ``watch`` became ready within ``timeout_s``
         (``multiprocessing.connection.wait``), serving the watched sockets meanwhile: every
-        :data:`SERVE_PERIOD_S`, all readable ones in one call (so a read takes many datagrams,
-        not one a wake-up)."""
+        :data:`SERVE_ROUNDS` times an advance, all readable ones in one call (so a read takes
+        many datagrams, not one a wake-up)."""
         sel = self._selector
         if sel is None or self._serve is None:
             return bool(wait(watch, timeout_s))
         deadline = time.monotonic() + timeout_s
+        every = max(SERVE_PERIOD_S, self._last_advance_s / SERVE_ROUNDS)
         while True:
             left = deadline - time.monotonic()
-            ready = bool(wait(watch, max(0.0, min(left, SERVE_PERIOD_S))))
+            ready = bool(wait(watch, max(0.0, min(left, every))))
             ks = [key.data for key, _ in sel.select(0)]
             if ks:
                 self._serve(ks)
@@ -452,6 +457,7 @@ class AircraftWorkers:
         :meth:`finish`."""
         cmd = ("advance", int(steps), frozenset(cut))
         sent = 0
+        self._advance_t0 = time.monotonic()
         try:
             for w in self._workers:
                 self._send(w, *cmd)
@@ -472,6 +478,7 @@ class AircraftWorkers:
                 self._answer(w, "done", ADVANCE_TIMEOUT_S)
         except (AircraftProcessError, OSError) as e:
             self._failed(e)
+        self._last_advance_s = time.monotonic() - self._advance_t0
 
     def _failed(self, e: Exception) -> NoReturn:
         self.failed = True

@@ -29,7 +29,8 @@ THESIS = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
 
 
 def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
-            gcs_port: int | None = None, key: bytes | None = None):  # fmt: skip
+            gcs_port: int | None = None, key: bytes | None = None,
+            early: bool = False):  # fmt: skip
     """A short flight; aircraft 2's link is cut from 2 to 3 s. Returns the run and every
     aircraft's own state after every tick."""
     sc = load_scenario(THESIS / name)
@@ -44,7 +45,8 @@ def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
         states.append(loop.aircraft_state())
 
     opts = FlyOptions(duration_s=seconds, base_port=port, tlog=False, gcs_base_port=gcs_port,
-                      signing_key=key, aircraft_processes=processes)  # fmt: skip
+                      signing_key=key, aircraft_processes=processes,
+                      early_telemetry=early)  # fmt: skip
     return fly(sc, opts, on_tick=on_tick), states
 
 
@@ -54,14 +56,16 @@ def _same(a, b, what):
     assert np.array_equal(a, b, equal_nan=a.dtype.kind in "fc"), what
 
 
-@pytest.mark.parametrize(("name", "processes", "gcs", "key"),
-                         [("2d-run1.toml", 2, None, None), ("3d-run1.toml", 3, 23765, None),
-                          ("2d-run1.toml", 6, None, bytes(range(32)))])  # fmt: skip
-def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs, key):
-    """Two groups; three with ground-station links; one per aircraft, signed."""
+@pytest.mark.parametrize(("name", "processes", "gcs", "key", "early"),
+                         [("2d-run1.toml", 2, None, None, False),
+                          ("3d-run1.toml", 3, 23765, None, True),
+                          ("2d-run1.toml", 6, None, bytes(range(32)), True)])  # fmt: skip
+def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs, key, early):
+    """Two groups; three with ground-station links; one per aircraft, signed; the last two
+    with the telemetry taken in while the aircraft step."""
     t0 = time.monotonic()
     here, here_states = _flight(name, 0, 23760, gcs_port=gcs, key=key)
-    there, there_states = _flight(name, processes, 23760, gcs_port=gcs, key=key)
+    there, there_states = _flight(name, processes, 23760, gcs_port=gcs, key=key, early=early)
     assert time.monotonic() - t0 < 120.0
     assert here.ticks == there.ticks == 100
     assert len(here.trajectory.t) > 50
@@ -83,11 +87,12 @@ def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs
 def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing():
     """With nothing to run between ticks, the workers start each period once the tick has
     sent its setpoints, while it finishes its record: every period but the last, and the
-    records and aircraft states are those of the aircraft in-process."""
+    records and aircraft states are those of the aircraft in-process (the telemetry taken in
+    while they step)."""
     sc = load_scenario(THESIS / "3d-run1.toml")
     out = []
     for processes in (0, 2):
-        loop = ClosedLoop(sc, FlyOptions(base_port=30760, tlog=False,
+        loop = ClosedLoop(sc, FlyOptions(base_port=30760, tlog=False, early_telemetry=True,
                                          aircraft_processes=processes))  # fmt: skip
         early = []
         if processes:
@@ -99,8 +104,18 @@ def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing():
                 early.append(before is None and lp._started_steps is not None)
 
             loop.service.after_sends = counted
+            taken_early = []
+            prefetch = loop.service.prefetch
+
+            def counting(links, now, prefetch=prefetch, taken=taken_early):
+                taken.append(len(links))
+                prefetch(links, now)
+
+            loop.service.prefetch = counting
         try:
             loop.run(3.0)
+            if processes:
+                assert sum(taken_early) > 60  # telemetry was taken in while they stepped
             out.append((loop.recorder.rows, loop.aircraft_state(), loop.ticks, early))
         finally:
             loop.close()
