@@ -33,9 +33,9 @@ from numpy.typing import ArrayLike, NDArray
 
 from flight_sim import control, nav
 from flight_sim.control import AttitudeCommand, G, Gains, Integrators, Measured
-from flight_sim.enu import EnuFrame
 from flight_sim.errors import FlightSimError
 from flight_sim.fdm import FIELDS, FdmBank, FdmState, InitialCondition
+from mission.frames import LocalFrame
 
 FloatArray = NDArray[np.float64]
 Index = int | Sequence[int] | NDArray[np.integer] | slice | None
@@ -177,7 +177,7 @@ class FlightSim:
         self._v_rate = np.zeros(n)
         self._surfaces = np.zeros((n, 4))
         self._pos_enu = np.zeros((n, 3))
-        self._enu_frame = EnuFrame(self.home)
+        self._enu_frame = LocalFrame(self.home)
         self._enu_stale = True
         self._cmd: AttitudeCommand | None = None
         self._state: AircraftState | None = None
@@ -480,8 +480,8 @@ class FlightSim:
     def _update_enu(self) -> None:
         self._enu_stale = False
         f = self._fdm
-        if self._enu_frame.home != self.home:
-            self._enu_frame = EnuFrame(self.home)
+        if self._enu_frame.origin != self.home:
+            self._enu_frame = LocalFrame(self.home)
         e, n, u = self._enu_frame.enu(f.lat_deg, f.lon_deg, f.alt_m)  # pymap3d.geodetic2enu's
         self._pos_enu = np.stack([np.atleast_1d(e), np.atleast_1d(n), np.atleast_1d(u)], axis=1)
 

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TypeVar
 
 import numpy as np
 import pymap3d
 from numpy.typing import ArrayLike, NDArray
 
 Origin = tuple[float, float, float] | Sequence[float]
+F = TypeVar("F", float, NDArray[np.float64])
 
 
 def _origin(origin: Origin) -> tuple[float, float, float]:
@@ -83,3 +85,43 @@ def quaternion_to_euler(q: list[float]) -> tuple[float, float, float]:
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
     yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
     return roll, pitch, yaw
+
+
+class LocalFrame:
+    """Geodetic to the local ENU frame about ``origin`` (lat, lon deg, alt m), as
+    ``pymap3d.geodetic2enu`` computes it on WGS-84: pymap3d's own operations in its order, with
+    its (numpy) functions, but with what depends only on the origin worked out once instead of
+    at every fix, so the numbers are the same to the last bit. The service converts every
+    fix with it, the simulator every aircraft's position about its home."""
+
+    def __init__(self, origin: tuple[float, float, float]):
+        from pymap3d.ecef import geodetic2ecef
+        from pymap3d.ellipsoid import Ellipsoid
+
+        self.origin = origin
+        ell = Ellipsoid.from_name("wgs84")
+        self._a, self._b = ell.semimajor_axis, ell.semiminor_axis
+        self._a2, self._ba2 = ell.semimajor_axis**2, (ell.semiminor_axis / ell.semimajor_axis) ** 2
+        self._o = geodetic2ecef(*origin, ell)
+        lat0, lon0 = np.radians(origin[0]), np.radians(origin[1])
+        self._sc = (np.sin(lat0), np.cos(lat0), np.sin(lon0), np.cos(lon0))
+
+    def enu(self, lat_deg: F, lon_deg: F, alt_m: F) -> tuple[F, F, F]:
+        """East, north, up of a point, or of arrays of points element by element (each the
+        same numbers as one at a time)."""
+        lat, lon = np.radians(lat_deg), np.radians(lon_deg)
+        # pymap3d.ecef.geodetic2ecef
+        clat, slat = np.cos(lat), np.sin(lat)
+        n = self._a2 / np.hypot(self._a * clat, self._b * slat)
+        x = (n + alt_m) * clat * np.cos(lon)
+        y = (n + alt_m) * clat * np.sin(lon)
+        z = (n * self._ba2 + alt_m) * slat
+        # pymap3d.ecef.uvw2enu of the difference to the origin's point
+        x0, y0, z0 = self._o
+        u, v, w = x - x0, y - y0, z - z0
+        slat0, clat0, slon0, clon0 = self._sc
+        t = clon0 * u + slon0 * v
+        east = -slon0 * u + clon0 * v
+        up = clat0 * t + slat0 * w
+        north = -slat0 * t + clat0 * w
+        return east, north, up

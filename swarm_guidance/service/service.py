@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from mission.frames import LocalFrame
 from mission.sequencing import SWITCH_RULES, advance_waypoint, reached
 from swarm_guidance import graph
 from swarm_guidance.control import Controls, compute_controls
@@ -53,12 +54,7 @@ from swarm_guidance.service.setpoints import (
     compute_setpoints,
     integrate_altitude,
 )
-from swarm_guidance.service.telemetry import (
-    REBOOT_BACKSTEP_S,
-    LocalFrame,
-    PositionFix,
-    VehicleTrack,
-)
+from swarm_guidance.service.telemetry import REBOOT_BACKSTEP_S, PositionFix, VehicleTrack
 from swarm_guidance.simulate import Obstacles
 from swarm_guidance.state import SwarmState
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -18,7 +17,6 @@ from numpy.typing import NDArray
 from swarm_guidance.service.frames import MIN_SPEED_FOR_DIRECTION, initial_frame, transport_one
 
 Array = NDArray[np.float64]
-F = TypeVar("F", float, Array)
 
 #: Plausibility bounds for telemetry; anything outside is rejected.
 MAX_SPEED_MPS = 150.0
@@ -29,45 +27,6 @@ MAX_ALT_M = 20_000.0
 REBOOT_BACKSTEP_S = 3.0
 #: Window over which the arriving position rate is measured, s.
 RATE_WINDOW_S = 2.0
-
-
-class LocalFrame:
-    """Geodetic to the local ENU frame about ``origin`` (lat, lon deg, alt m), as
-    ``pymap3d.geodetic2enu`` computes it on WGS-84: pymap3d's own operations in its order, with
-    its (numpy) functions, but with what depends only on the origin worked out once instead of
-    at every fix, so the numbers are the same to the last bit."""
-
-    def __init__(self, origin: tuple[float, float, float]):
-        from pymap3d.ecef import geodetic2ecef
-        from pymap3d.ellipsoid import Ellipsoid
-
-        self.origin = origin
-        ell = Ellipsoid.from_name("wgs84")
-        self._a, self._b = ell.semimajor_axis, ell.semiminor_axis
-        self._a2, self._ba2 = ell.semimajor_axis**2, (ell.semiminor_axis / ell.semimajor_axis) ** 2
-        self._o = geodetic2ecef(*origin, ell)
-        lat0, lon0 = np.radians(origin[0]), np.radians(origin[1])
-        self._sc = (np.sin(lat0), np.cos(lat0), np.sin(lon0), np.cos(lon0))
-
-    def enu(self, lat_deg: F, lon_deg: F, alt_m: F) -> tuple[F, F, F]:
-        """East, north, up of a point, or of arrays of points element by element (each the
-        same numbers as one at a time)."""
-        lat, lon = np.radians(lat_deg), np.radians(lon_deg)
-        # pymap3d.ecef.geodetic2ecef
-        clat, slat = np.cos(lat), np.sin(lat)
-        n = self._a2 / np.hypot(self._a * clat, self._b * slat)
-        x = (n + alt_m) * clat * np.cos(lon)
-        y = (n + alt_m) * clat * np.sin(lon)
-        z = (n * self._ba2 + alt_m) * slat
-        # pymap3d.ecef.uvw2enu of the difference to the origin's point
-        x0, y0, z0 = self._o
-        u, v, w = x - x0, y - y0, z - z0
-        slat0, clat0, slon0, clon0 = self._sc
-        t = clon0 * u + slon0 * v
-        east = -slon0 * u + clon0 * v
-        up = clat0 * t + slat0 * w
-        north = -slat0 * t + clat0 * w
-        return east, north, up
 
 
 @dataclass(frozen=True)

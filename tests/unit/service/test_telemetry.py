@@ -142,7 +142,7 @@ def test_local_frame_is_pymap3d_to_the_bit_one_point_or_many(points) -> None:
     time and for arrays of points (the service converts a poll's fixes at once)."""
     import pymap3d
 
-    from swarm_guidance.service.telemetry import LocalFrame
+    from mission.frames import LocalFrame
 
     origin = (-35.363261, 149.165230, 584.0)
     lf = LocalFrame(origin)
