@@ -168,9 +168,10 @@ class MavLinks:
         self._decoders = [DatagramDecoder(c.mav) for c in self.conns]
         #: Per link, messages :meth:`prefetch` decoded that :meth:`poll` has not taken yet.
         self._early: list[list[Any]] = [[] for _ in self.conns]
-        #: Per link, how many of those the prefetch's handler has handled (-1 - that many
-        #: once it stopped short: it is given nothing more until the poll).
+        #: Per link, how many of those the prefetch's handler has handled, and whether it
+        #: stopped short (then it is given nothing more until the poll).
         self._handled: list[int] = [0 for _ in self.conns]
+        self._stopped: list[bool] = [False for _ in self.conns]
         self.names = list(connections)
         self.route: dict[int, int] = {}
         self.counters = LinkCounters()
@@ -189,8 +190,7 @@ class MavLinks:
                 if early:
                     self._early[k] = []
                     done = self._handled[k]
-                    done = done if done >= 0 else -done - 1
-                    self._handled[k] = 0
+                    self._handled[k], self._stopped[k] = 0, False
                     for msg in early[:done]:  # handled already: counted and logged only
                         self._take(k, msg, [])
                     for msg in early[done:]:
@@ -219,9 +219,10 @@ class MavLinks:
         early = self._early[k]
         self._poll_datagrams(k, self.conns[k], early, take=False)
         done = self._handled[k]
-        if handle is not None and done >= 0 and done < len(early):
+        if handle is not None and not self._stopped[k] and done < len(early):
             n = handle(early[done:])
-            self._handled[k] = done + n if done + n == len(early) else -(done + n) - 1
+            self._handled[k] = done + n
+            self._stopped[k] = done + n < len(early)
 
     def _poll_datagrams(self, k: int, conn: Any, out: list[Any], take: bool = True) -> None:
         # A datagram holds whole frames: parse each one alone and forget its leftovers, so a
