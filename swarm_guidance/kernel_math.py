@@ -44,6 +44,23 @@ _C = [1.0 / math.factorial(k) for k in range(14)]
 C2, C3, C4, C5, C6, C7, C8, C9, C10, C11, C12, C13 = _C[2:14]
 
 
+def _item_ptr(context: Any, builder: Any, ary: Any, aty: Any, inds: list[Any]) -> Any:
+    """The address of ``ary[inds]`` (an array built by ``context.make_array``), without
+    wraparound or bounds check: what every intrinsic here indexes with."""
+    return cgutils.get_item_pointer2(
+        context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
+        strides=cgutils.unpack_tuple(builder, ary.strides), layout=aty.layout, inds=inds,
+        wraparound=False, boundscheck=False,
+    )  # fmt: skip
+
+
+def _splat(builder: Any, v: Any, vty: Any, lanes: int) -> Any:
+    """The vector ``vty`` of ``lanes`` lanes, each ``v``."""
+    i32 = ir.IntType(32)
+    t = builder.insert_element(ir.Constant(vty, ir.Undefined), v, ir.Constant(i32, 0))
+    return builder.shuffle_vector(t, t, ir.Constant(ir.VectorType(i32, lanes), [0] * lanes))
+
+
 @intrinsic
 def _bits_to_float(typingctx: Any, v: Any) -> Any:
     """The float64 whose IEEE 754 bits are the int64 ``v`` (a bit cast, no conversion)."""
@@ -92,11 +109,7 @@ def add4(typingctx: Any, arr: Any, c: Any, j: Any, m0: Any, v0: Any, v1: Any, v2
         ary = context.make_array(aryty)(context, builder, args[0])
         inds = [context.cast(builder, v, t, types.intp)
                 for v, t in zip(args[1:4], signature.args[1:4], strict=True)]  # fmt: skip
-        ptr = cgutils.get_item_pointer2(
-            context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
-            strides=cgutils.unpack_tuple(builder, ary.strides), layout=aryty.layout, inds=inds,
-            wraparound=False, boundscheck=False,
-        )  # fmt: skip
+        ptr = _item_ptr(context, builder, ary, aryty, inds)
         vty = ir.VectorType(ir.DoubleType(), 4)
         vptr = builder.bitcast(ptr, vty.as_pointer())
         vec = ir.Constant(vty, ir.Undefined)
@@ -152,11 +165,7 @@ def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, 
         i32 = ir.IntType(32)
 
         def ptr(ary: Any, aty: Any, inds: list[Any]) -> Any:
-            return cgutils.get_item_pointer2(
-                context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
-                strides=cgutils.unpack_tuple(builder, ary.strides), layout=aty.layout,
-                inds=inds, wraparound=False, boundscheck=False,
-            )  # fmt: skip
+            return _item_ptr(context, builder, ary, aty, inds)
 
         def vptr(p: Any, off: int) -> Any:
             if off:
@@ -191,8 +200,7 @@ def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, 
         pj = ptr(x_a, tx, [j, zero_i])
         aj = builder.load(vptr(pj, 0), align=8)  # (x_j, y_j, z_j, T_jx)
         bj = builder.load(vptr(pj, 4), align=8)  # (T_jy, T_jz, u_j, 0)
-        gob = builder.insert_element(ir.Constant(vty, ir.Undefined), go, ir.Constant(i32, 0))
-        gob = builder.shuffle_vector(gob, gob, ir.Constant(ir.VectorType(i32, 4), [0, 0, 0, 0]))
+        gob = _splat(builder, go, vty, 4)
         w = builder.fmul(gob, builder.fsub(vi, aj))  # lanes 0-2: g (R_i - R_j)
         F2 = builder.fadd(F, builder.shuffle_vector(w, aj, own_mask))
         S2 = builder.fadd(S, bj)
@@ -269,16 +277,10 @@ def row_neighbours(typingctx: Any, x: Any, items: Any, js: Any, g: Any, i: Any, 
         mod = builder.module
 
         def ptr(ary: Any, aty: Any, inds: list[Any]) -> Any:
-            return cgutils.get_item_pointer2(
-                context, builder, data=ary.data, shape=cgutils.unpack_tuple(builder, ary.shape),
-                strides=cgutils.unpack_tuple(builder, ary.strides), layout=aty.layout,
-                inds=inds, wraparound=False, boundscheck=False,
-            )  # fmt: skip
+            return _item_ptr(context, builder, ary, aty, inds)
 
         def splat(v: Any, vty: Any) -> Any:
-            t = builder.insert_element(ir.Constant(vty, ir.Undefined), v, ir.Constant(i32, 0))
-            return builder.shuffle_vector(t, t, ir.Constant(ir.VectorType(i32, _LANES),
-                                                            [0] * _LANES))  # fmt: skip
+            return _splat(builder, v, vty, _LANES)
 
         def fn(name: str, ret: Any, argtys: list[Any]) -> Any:
             return cgutils.get_or_insert_function(mod, ir.FunctionType(ret, argtys), name)
@@ -382,11 +384,8 @@ def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c:
         mload = fn(f"llvm.masked.load.{n8}f64.p0", vd, [vd.as_pointer(), i32, vm, vd])
         mstore = fn(f"llvm.masked.store.{n8}f64.p0", ir.VoidType(),
                     [vd, vd.as_pointer(), i32, vm])  # fmt: skip
-        zeros = ir.Constant(ir.VectorType(i32, _LANES), [0] * _LANES)
-
         def splat(v: Any, vty: Any) -> Any:
-            t = builder.insert_element(ir.Constant(vty, ir.Undefined), v, ir.Constant(i32, 0))
-            return builder.shuffle_vector(t, t, zeros)
+            return _splat(builder, v, vty, _LANES)
 
         def c(v: float) -> Any:
             return ir.Constant(vd, [float(v)] * _LANES)
@@ -409,11 +408,7 @@ def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c:
         builder.cbranch(builder.icmp_signed("<", k, w_), body_bb, end_bb)
         builder.position_at_end(body_bb)
         live = builder.icmp_signed("<", lanes, splat(builder.sub(w_, k), vi))
-        pk = cgutils.get_item_pointer2(
-            context, builder, data=g_a.data, shape=cgutils.unpack_tuple(builder, g_a.shape),
-            strides=cgutils.unpack_tuple(builder, g_a.strides), layout=tg.layout, inds=[k],
-            wraparound=False, boundscheck=False,
-        )  # fmt: skip
+        pk = _item_ptr(context, builder, g_a, tg, [k])
         vp = builder.bitcast(pk, vd.as_pointer())
         d2 = builder.call(mload, [vp, align, live, c(1.0)])
         t = builder.fsub(builder.call(sqrt, [d2]), r0v)
