@@ -30,7 +30,6 @@ from typing import Any, NamedTuple
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from flight_sim import mavframe
 from flight_sim.autopilot import (
     ACCEPTED,
     AUTO,
@@ -49,7 +48,7 @@ from flight_sim.autopilot import (
 from flight_sim.streams import StreamSchedule
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
-from mission.mavwire import DatagramDecoder
+from mission.mavwire import DatagramDecoder, FramePlan, frame_plan
 
 Address = tuple[str, int]
 _Replies = list[mission_protocol.ProtocolMessage]
@@ -103,6 +102,14 @@ PX4_ONBOARD_DEFAULT_RATE_HZ: dict[int, float] = {
 """What PX4's offboard link (``mavlink start ... -m onboard``, UDP 14540 + i) streams by
 default (``configure_streams_to_default``, MAVLINK_MODE_ONBOARD, PX4 main 2026-03). Sent at
 most once per I/O step (60 Hz at the default rate)."""
+
+#: The streams the service asks for fast, framed from their fields (mission.mavwire.FramePlan).
+_FRAMES: dict[int, FramePlan] = {
+    GLOBAL_POSITION_INT: frame_plan(mavlink.MAVLink_global_position_int_message),
+    ATTITUDE: frame_plan(mavlink.MAVLink_attitude_message),
+    VFR_HUD: frame_plan(mavlink.MAVLink_vfr_hud_message),
+    ATTITUDE_TARGET: frame_plan(mavlink.MAVLink_attitude_target_message),
+}
 
 # REQUEST_DATA_STREAM groups as ArduPilot maps them (ATTITUDE_TARGET rides with EXTRA1 here).
 DATA_STREAMS: dict[int, tuple[int, ...]] = {
@@ -603,9 +610,9 @@ class MavlinkEndpoint:
         self.mav.srcSystem = self.ap.system_id  # SYSID_THISMAV may be set over another link
         self._queue(msg.pack(self.mav))
 
-    def _send_frame(self, plan: mavframe.FramePlan, wire_values: tuple[Any, ...]) -> None:
+    def _send_frame(self, plan: FramePlan, wire_values: tuple[Any, ...]) -> None:
         """:meth:`send` of a message given by its field values in wire order, framed without
-        a message object (:class:`~flight_sim.mavframe.FramePlan`: the same bytes)."""
+        a message object (:class:`~mission.mavwire.FramePlan`: the same bytes)."""
         if self.peer is None and not self.outs:
             return
         self.mav.srcSystem = self.ap.system_id
@@ -729,18 +736,18 @@ class MavlinkEndpoint:
         # the streams the service asks for fast: framed from their fields in wire order
         if msg_id == GLOBAL_POSITION_INT:
             self._send_frame(
-                mavframe.GLOBAL_POSITION_INT,
+                _FRAMES[GLOBAL_POSITION_INT],
                 (boot_ms, t.lat, t.lon, t.alt_mm, t.rel_mm, t.vn_cms, t.ve_cms, t.vd_cms,
                  t.hdg_cdeg),
             )  # fmt: skip
         elif msg_id == ATTITUDE:
             self._send_frame(
-                mavframe.ATTITUDE,
+                _FRAMES[ATTITUDE],
                 (boot_ms, t.roll_rad, t.pitch_rad, t.yaw_rad, t.p_rps, t.q_rps, t.r_rps),
             )
         elif msg_id == VFR_HUD:
             self._send_frame(  # wire order: airspeed, groundspeed, alt, climb, heading, throttle
-                mavframe.VFR_HUD,
+                _FRAMES[VFR_HUD],
                 (t.airspeed_mps, math.hypot(t.east_mps, t.north_mps), t.alt_m, t.climb_mps,
                  t.hdg_deg, t.throttle_pct),
             )  # fmt: skip
@@ -750,7 +757,7 @@ class MavlinkEndpoint:
             q = euler_to_quaternion(float(roll_c[i]), float(pitch_c[i]), t.yaw_rad)
             # wire order: time, q, body rates, thrust, type_mask
             self._send_frame(
-                mavframe.ATTITUDE_TARGET,
+                _FRAMES[ATTITUDE_TARGET],
                 (boot_ms, q[0], q[1], q[2], q[3], 0.0, 0.0, 0.0, t.throttle, 0b00000111),
             )
         elif msg_id == GPS_RAW_INT:

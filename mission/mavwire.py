@@ -38,7 +38,6 @@ try:  # pymavlink uses fastcrc itself when it is installed
 except ImportError:  # pragma: no cover - fastcrc is a dependency
     _mcrf4xx = None
 
-_HEADER = struct.Struct("<BBBBBBBHB")
 _CRC = struct.Struct("<H")
 _SIGNED = mavlink.MAVLINK_IFLAG_SIGNED
 _SIG_LEN = mavlink.MAVLINK_SIGNATURE_BLOCK_LEN
@@ -234,25 +233,58 @@ def reset(mav: Any) -> None:
 _SIGN_HEAD = struct.Struct("<BQ")
 
 
+class FramePlan:
+    """How to frame one message type (a pymavlink class without char fields): its struct,
+    id bytes and CRC extra, looked up once, so a sender that streams the same few messages
+    many times a second frames each with a few C calls."""
+
+    __slots__ = ("_extra", "_id", "_pack")
+
+    def __init__(self, cls: Any) -> None:
+        self._pack: Callable[..., bytes] = cls.unpacker.pack
+        mid = int(cls.id)
+        self._id = bytes((mid & 0xFF, (mid >> 8) & 0xFF, mid >> 16))
+        self._extra = bytes((int(cls.crc_extra),))
+
+    def frame(self, mav: Any, wire_values: Sequence[Any]) -> bytes:
+        """The frame of the message whose fields are ``wire_values`` in wire order (arrays
+        in line), as ``cls(...).pack(mav)`` makes it: MAVLink 2, ``mav``'s sequence number
+        and source, signed if ``mav`` signs (its signing timestamp moves on by one, as
+        pymavlink's does)."""
+        payload = self._pack(*wire_values)
+        plen = max(1, len(payload.rstrip(b"\x00")))  # MAVLink 2 drops trailing zeros (not the 1st)
+        sig = mav.signing
+        signed = bool(sig.sign_outgoing)
+        body = (
+            bytes((_V2, plen, _SIGNED if signed else 0, 0, mav.seq, mav.srcSystem,
+                   mav.srcComponent))
+            + self._id
+            + payload[:plen]
+        )  # fmt: skip
+        out = body + _CRC.pack(_crc(body[1:] + self._extra))
+        if signed:
+            out += _SIGN_HEAD.pack(sig.link_id, sig.timestamp)[:7]
+            out += hashlib.sha256(sig.secret_key + out).digest()[:6]
+            sig.timestamp += 1
+        return out
+
+
+_FRAME_PLANS: dict[type, FramePlan] = {}
+
+
+def frame_plan(cls: Any) -> FramePlan:
+    """The :class:`FramePlan` of message class ``cls`` (made once)."""
+    plan = _FRAME_PLANS.get(cls)
+    if plan is None:
+        plan = _FRAME_PLANS[cls] = FramePlan(cls)
+    return plan
+
+
 def frame(mav: Any, cls: Any, wire_values: Sequence[Any]) -> bytes:
-    """The frame of a ``cls`` message (a pymavlink class without arrays or char fields) whose
-    fields are ``wire_values`` in wire order (``cls.ordered_fieldnames``), as
-    ``cls(...).pack(mav)`` makes it: MAVLink 2, ``mav``'s sequence number and source, signed
-    if ``mav`` signs (its signing timestamp moves on by one, as pymavlink's does)."""
-    payload = cls.unpacker.pack(*wire_values)
-    plen = max(1, len(payload.rstrip(b"\x00")))  # MAVLink 2 drops trailing zeros (not the 1st)
-    sig = mav.signing
-    signed = bool(sig.sign_outgoing)
-    mid = cls.id
-    head = _HEADER.pack(_V2, plen, _SIGNED if signed else 0, 0, mav.seq, mav.srcSystem,
-                        mav.srcComponent, mid & 0xFFFF, mid >> 16)  # fmt: skip
-    body = head + payload[:plen]
-    out = body + _CRC.pack(_crc(body[1:] + bytes((cls.crc_extra,))))
-    if signed:
-        out += _SIGN_HEAD.pack(sig.link_id, sig.timestamp)[:7]
-        out += hashlib.sha256(sig.secret_key + out).digest()[:6]
-        sig.timestamp += 1
-    return out
+    """The frame of a ``cls`` message whose fields are ``wire_values`` in wire order
+    (``cls.ordered_fieldnames``, arrays in line), as ``cls(...).pack(mav)`` makes it
+    (:meth:`FramePlan.frame`)."""
+    return frame_plan(cls).frame(mav, wire_values)
 
 
 #: Per message class: a getter of its wire fields in order and where its arrays are, with

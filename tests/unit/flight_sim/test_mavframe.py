@@ -11,9 +11,9 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from flight_sim import mavframe
 from flight_sim.mavlink_endpoint import _ck, _telemetry_rows
 from flight_sim.sim import AircraftState
+from mission.mavwire import frame_plan
 
 f32 = st.floats(width=32, allow_nan=False)
 u32 = st.integers(0, 2**32 - 1)
@@ -23,17 +23,17 @@ u16 = st.integers(0, 65535)
 
 CASES = {
     "GLOBAL_POSITION_INT": (
-        mavframe.GLOBAL_POSITION_INT,
+        frame_plan(mavlink.MAVLink_global_position_int_message),
         mavlink.MAVLink_global_position_int_message,
         st.tuples(u32, i32, i32, i32, i32, i16, i16, i16, u16),
     ),
     "ATTITUDE": (
-        mavframe.ATTITUDE,
+        frame_plan(mavlink.MAVLink_attitude_message),
         mavlink.MAVLink_attitude_message,
         st.tuples(u32, f32, f32, f32, f32, f32, f32),
     ),
     "VFR_HUD": (
-        mavframe.VFR_HUD,
+        frame_plan(mavlink.MAVLink_vfr_hud_message),
         mavlink.MAVLink_vfr_hud_message,
         st.tuples(f32, f32, f32, f32, st.integers(-32768, 32767), u16),
     ),
@@ -76,7 +76,8 @@ def test_a_plan_frames_what_pymavlink_packs(name, data, signed, seq, src, ts):
 def test_attitude_target_with_its_quaternion_in_line_frames_as_pymavlink(t, q, thr, signed, seq):
     ours, theirs = _mav(signed, seq, 7, 10**9), _mav(signed, seq, 7, 10**9)
     want = theirs.attitude_target_encode(t, 0b111, q, 0.0, 0.0, 0.0, thr).pack(theirs)
-    assert mavframe.ATTITUDE_TARGET.frame(ours, (t, *q, 0.0, 0.0, 0.0, thr, 0b111)) == want
+    plan = frame_plan(mavlink.MAVLink_attitude_target_message)
+    assert plan.frame(ours, (t, *q, 0.0, 0.0, 0.0, thr, 0b111)) == want
 
 
 class _Sim:
