@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 from pathlib import Path
 
@@ -133,6 +134,28 @@ def test_thesis_spec_values_are_those_of_controller_spec_section_8() -> None:
     assert WAYPOINTS_ENU_M["thesis-3d-run2.plan"] == ((500, 500, 1400), (1000, 750, 1120))
 
 
+def _leaves(node: object, where: str = "") -> list[tuple[str, object]]:
+    """Every leaf of a parsed JSON document with its path, in document order."""
+    if isinstance(node, dict):
+        return [leaf for k, v in node.items() for leaf in _leaves(v, f"{where}/{k}")]
+    if isinstance(node, list):
+        return [leaf for i, v in enumerate(node) for leaf in _leaves(v, f"{where}/{i}")]
+    return [(where, node)]
+
+
 def test_thesis_files_are_up_to_date(tmp_path: Path) -> None:
+    # The same document: every key, string, integer and the order of everything exactly;
+    # the coordinates to within 2 units in the last place, since they come out of libm and
+    # numpy's trigonometry, whose last bit differs between releases and CPUs (a longitude of
+    # thesis-2d.plan moved by one unit with a numpy release).
     for path in write_thesis_missions(tmp_path):
-        assert path.read_text() == (MISSIONS / path.name).read_text()
+        written = _leaves(json.loads(path.read_text()))
+        committed = _leaves(json.loads((MISSIONS / path.name).read_text()))
+        assert [w for w, _ in written] == [w for w, _ in committed], path.name
+        for (where, a), (_, b) in zip(written, committed, strict=True):
+            assert type(a) is type(b), f"{path.name}{where}"
+            if isinstance(a, float):
+                assert isinstance(b, float)
+                np.testing.assert_array_max_ulp(a, b, maxulp=2)
+            else:
+                assert a == b, f"{path.name}{where}"
