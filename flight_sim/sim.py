@@ -31,7 +31,7 @@ import numpy as np
 import pymap3d
 from numpy.typing import ArrayLike, NDArray
 
-from flight_sim import control, nav
+from flight_sim import control, control_compiled, nav
 from flight_sim.control import AttitudeCommand, G, Gains, Integrators, Measured
 from flight_sim.errors import FlightSimError
 from flight_sim.fdm import FIELDS, FdmBank, FdmState, InitialCondition
@@ -141,6 +141,8 @@ class FlightSim:
         self.aircraft = aircraft
         self.dt_s = float(dt_s)
         self.gains = gains or control.gains_for(aircraft)
+        # the compiled inner loop's gains, remade if gains is replaced
+        self._gain_vector = (self.gains, control_compiled.gain_vector(self.gains))
         self.bank = FdmBank(aircraft, self.n_aircraft, self.dt_s)
         self.steps = 0
         n = self.n_aircraft
@@ -598,8 +600,10 @@ class FlightSim:
             if self._cmd is None or self.steps % self.nav_divider == 0:
                 self._update_enu()
                 self._cmd = self._commands()
-            self._surfaces, self.integ = control.inner_loop(
-                self._measured(), self._cmd, self.integ, self.gains, self.dt_s
+            if self._gain_vector[0] is not self.gains:
+                self._gain_vector = (self.gains, control_compiled.gain_vector(self.gains))
+            self._surfaces, self.integ = control_compiled.inner_loop(
+                self._measured(), self._cmd, self.integ, self._gain_vector[1], self.dt_s
             )
             forced = np.isfinite(self.rudder_override)
             if forced.any():
