@@ -8,6 +8,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -18,6 +19,9 @@ from tests.integration.flight_sim.mavclient import free_base_port, mavutil
 pytestmark = pytest.mark.timeout(120)
 
 BIN = Path(sys.executable).parent
+
+#: MAVProxy's lines for the two commands being accepted.
+_ANSWERS = ("DO_SET_MODE: ACCEPTED", "COMPONENT_ARM_DISARM: ACCEPTED")
 
 
 def _mavproxy() -> list[str]:
@@ -45,15 +49,27 @@ def test_mavproxy_switches_mode_arms_and_reads_a_position_that_moves_as_predicte
             [*_mavproxy(), "--master", f"udpout:127.0.0.1:{port}", "--non-interactive",
              "--cmd", "mode GUIDED; arm throttle"],
             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path,
-            env={**os.environ, "HOME": str(tmp_path)},
+            env={**os.environ, "HOME": str(tmp_path), "PYTHONUNBUFFERED": "1"},
         )  # fmt: skip
+        # MAVProxy takes seconds to start, more on a loaded machine: wait for both commands'
+        # answers (at most 60 s), then 10 s of flight in GUIDED for its log.
+        lines: list[str] = []
+        reader = threading.Thread(target=lambda: lines.extend(proxy.stdout or ()), daemon=True)
+        reader.start()
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and not all(
+            any(a in line for line in list(lines)) for a in _ANSWERS
+        ):
+            time.sleep(0.2)
         time.sleep(10.0)
         proxy.send_signal(signal.SIGINT)
         try:
-            out, _ = proxy.communicate(timeout=15)
+            proxy.wait(timeout=15)
         except subprocess.TimeoutExpired:
             proxy.kill()
-            out, _ = proxy.communicate()
+            proxy.wait()
+        reader.join(timeout=5)
+        out = "".join(lines)
         assert "DO_SET_MODE: ACCEPTED" in out, out
         # flight-sim started disarmed: only MAVProxy's command armed it.
         assert "COMPONENT_ARM_DISARM: ACCEPTED" in out, out
