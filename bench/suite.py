@@ -306,14 +306,16 @@ def machine() -> dict[str, str]:
     """A description of the machine and software the benchmark ran on."""
     import numba
     import scipy
+    from llvmlite import binding
 
     cpu = platform.processor() or "unknown"
+    flags: set[str] = set()
     try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    cpu = line.split(":", 1)[1].strip()
-                    break
+        with open("/proc/cpuinfo") as f:  # the first processor's lines
+            pairs = (line.split(":", 1) for line in f.read().split("\n\n")[0].splitlines())
+            info = {kv[0].strip(): kv[1].strip() for kv in pairs if len(kv) == 2}
+        cpu = info.get("model name", cpu)
+        flags = set(info.get("flags", "").split())
         with open("/proc/meminfo") as f:
             mem_kib = int(f.readline().split()[1])
         mem = f"{mem_kib / 1024 / 1024:.1f} GiB"
@@ -323,8 +325,14 @@ def machine() -> dict[str, str]:
         layer: str = numba.threading_layer()
     except ValueError:
         layer = "not initialised"
+    # The kernel's SIMD code is compiled for this CPU, so the CPU shows in the figures: the
+    # same code ran the 1 000 agents in 24.5 s on a 2-core Xeon and in 47 s on a 2-core EPYC
+    # (Zen 3: AVX2, no AVX-512).
+    vector = ", ".join(f"{x}: {'yes' if x in flags else 'no'}" for x in ("avx2", "fma", "avx512f"))
     return {
         "cpu": cpu,
+        "cpu as LLVM compiles for it": binding.get_host_cpu_name(),
+        "vector extensions": vector if flags else "unknown",
         "cores (os.cpu_count)": str(os.cpu_count()),
         "memory": mem,
         "os": f"{platform.system()} {platform.release()} {platform.machine()}",
