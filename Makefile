@@ -26,7 +26,7 @@ demo: $(STAMP)
 
 test: $(RERUN_STAMP)
 	bash .ci/ensure-chromium.sh
-	$(BIN)/python -m pytest -q -n auto tests
+	$(BIN)/python -m pytest -q -n auto --hypothesis-profile=make-test tests
 
 lint: $(STAMP)
 	$(BIN)/ruff check swarm_guidance flight_sim mission tests

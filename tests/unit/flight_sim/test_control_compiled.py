@@ -56,9 +56,10 @@ def _same(a: np.ndarray, b: np.ndarray) -> bool:
 @given(_case())
 def test_the_compiled_inner_loop_gives_the_numpy_loops_bits(case) -> None:
     meas, cmd, integ, gains, dt = case
+    vector = control_compiled.gain_vector(gains)
     with np.errstate(all="ignore"):  # NaN and infinities are drawn on purpose
         s_ref, i_ref = control.inner_loop(meas, cmd, integ, gains, dt)
-    s, i = control_compiled.inner_loop(meas, cmd, integ, control_compiled.gain_vector(gains), dt)
+        s, i = control_compiled.inner_loop(meas, cmd, integ, vector, dt)
     assert _same(s, s_ref)
     for f in fields(Integrators):
         assert _same(getattr(i, f.name), getattr(i_ref, f.name)), f.name

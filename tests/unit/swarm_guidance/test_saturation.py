@@ -65,8 +65,14 @@ def test_every_scheme_respects_the_limit(terms, limit):
 
 @given(arrays(np.float64, (5, 4), elements=st.floats(-0.2, 0.2)))
 def test_small_terms_pass_unchanged(terms):
+    # The schemes add the four terms in their priority order, numpy's sum in its own: each
+    # of the three additions rounds by at most half an ulp of a partial sum, so two orders
+    # differ by at most 3 eps sum|t|, which also holds where the terms cancel (a relative
+    # tolerance does not: a sum of 5e-16 from terms of 0.2).
+    bound = 3 * np.finfo(float).eps * np.abs(terms).sum(axis=1)
     for scheme in ("post", "pre", "progressive"):
-        np.testing.assert_allclose(saturate(terms, 1.0, Saturation(scheme)), terms.sum(axis=1))
+        out = saturate(terms, 1.0, Saturation(scheme))
+        assert np.all(np.abs(out - terms.sum(axis=1)) <= bound), scheme
 
 
 def test_bad_configuration_is_rejected():
