@@ -146,8 +146,9 @@ def _leaves(node: object, where: str = "") -> list[tuple[str, object]]:
 def test_thesis_files_are_up_to_date(tmp_path: Path) -> None:
     # The same document: every key, string, integer and the order of everything exactly;
     # the coordinates to within 2 units in the last place, since they come out of libm and
-    # numpy's trigonometry, whose last bit differs between releases and CPUs (a longitude of
-    # thesis-2d.plan moved by one unit with a numpy release).
+    # numpy's trigonometry, whose last bit differs between releases and between the code
+    # paths numpy picks for a CPU (a longitude of thesis-2d.plan moved by one unit on a
+    # fresh install on an AVX2 machine).
     for path in write_thesis_missions(tmp_path):
         written = _leaves(json.loads(path.read_text()))
         committed = _leaves(json.loads((MISSIONS / path.name).read_text()))
