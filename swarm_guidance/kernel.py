@@ -31,7 +31,9 @@ accumulators, added in a fixed order afterwards, so the sums are grouped the sam
 the chunks run one after the other or on all cores (numba ``prange``): the result does not
 depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate,
 eight at a time, each neighbour written at the next free slot
-(:func:`swarm_guidance.kernel_math.row_neighbours`), g over the buffered neighbours in one
+(:func:`swarm_guidance.kernel_math.row_neighbours`; one at a time on CPUs without AVX-512,
+whose compress-stores LLVM scalarises: :data:`swarm_guidance.kernel_math.neighbour_test`),
+g over the buffered neighbours in one
 SIMD loop, then the sums in list order in 4-lane vectors
 (:func:`swarm_guidance.kernel_math.row_sums`: the row's own sums as two vectors, the
 neighbour's eight accumulators updated by two 4-lane adds; the same additions). The loop
@@ -93,7 +95,7 @@ from swarm_guidance.kernel_math import (
     _bits_to_float,
     exp_neg,
     g_over_lanes,
-    row_neighbours,
+    neighbour_test,
     row_sums,
 )
 from swarm_guidance.params import ControllerParams
@@ -252,7 +254,8 @@ def _rows(
     The chunk is done in three passes so that the costly part compiles to long SIMD loops:
     the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
     from the chunk's first candidate position on, eight candidates at a time
-    (:func:`swarm_guidance.kernel_math.row_neighbours`: masked gathers, compress-stores);
+    (:func:`swarm_guidance.kernel_math.row_neighbours`: masked gathers, compress-stores;
+    without AVX-512 the plain loop, :data:`swarm_guidance.kernel_math.neighbour_test`);
     then g over that whole buffer, in place (:func:`_g_over`); then the sums are added in
     list order, a row at a time (:func:`swarm_guidance.kernel_math.row_sums`).
     """
@@ -270,7 +273,7 @@ def _rows(
     g = bd[first:]
     w = 0
     for i in range(i0, i1):
-        w = row_neighbours(x, items, js, g, i, start[i], start[i + 1], w, rs2)  # type: ignore[call-arg]
+        w = neighbour_test(x, items, js, g, i, start[i], start[i + 1], w, rs2)  # type: ignore[call-arg]
         rowend[i] = w
     md = _min_of(g, w) if want_min else np.inf
     _g_over(g, w, p)

@@ -25,9 +25,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from llvmlite import ir
+import numpy as np
+from llvmlite import binding, ir
 from numba import njit, types
-from numba.core import cgutils
+from numba.core import cgutils, config
 from numba.extending import intrinsic
 
 LOG2E = 1.4426950408889634
@@ -341,6 +342,45 @@ def row_neighbours(typingctx: Any, x: Any, items: Any, js: Any, g: Any, i: Any, 
         return wp
 
     return types.int64(x, items, js, g, i, q0, q1, w, rs2), codegen
+
+
+@njit(inline="always", error_model="numpy")
+def row_neighbours_scalar(x: Any, items: Any, js: Any, g: Any, i: int, q0: int, q1: int,
+                          w: int, rs2: float) -> int:  # fmt: skip
+    """:func:`row_neighbours` one candidate at a time, the same slots and values bit for bit:
+    each candidate is written at the free slot and only a neighbour advances it (no branch).
+    The form for CPUs without AVX-512, where LLVM turns the compress-stores into a branch
+    per lane (:data:`neighbour_test`)."""
+    xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+    for q in range(q0, q1):
+        j = np.uint64(items[q])  # unsigned: no negative-index wraparound on x[j, .]
+        dx = xi - x[j, 0]
+        dy = yi - x[j, 1]
+        dz = zi - x[j, 2]
+        d2 = dx * dx + dy * dy + dz * dz
+        js[w] = j
+        g[w] = d2
+        w += 1 if d2 <= rs2 else 0
+    return w
+
+
+def compress_store_native() -> bool:
+    """Whether the CPU numba compiles for stores a masked vector compressed in one
+    instruction (AVX-512's vcompresspd / vpcompressq): numba's NUMBA_CPU_FEATURES if set,
+    else the host's features (as numba itself takes them)."""
+    features = getattr(config, "CPU_FEATURES", None)
+    if features is None:
+        features = binding.get_host_cpu_features().flatten()
+    return "+avx512f" in str(features).split(",")
+
+
+#: The exact neighbour test of the kernel's pair pass on this CPU. With AVX-512,
+#: :func:`row_neighbours` (eight candidates at a time). Without, LLVM has no compress-store
+#: and scalarises it, a branch per lane, and the plain loop is faster: on a 2-core AMD EPYC
+#: (Zen 3, AVX2) the test of 19 729 candidates of 1 000 agents took 56-118 us by
+#: :func:`row_neighbours_scalar` against 156-396 us by :func:`row_neighbours`, alternated.
+#: Both give the same slots and values bit for bit (tests/unit/kernel/test_kernel_math.py).
+neighbour_test = row_neighbours if compress_store_native() else row_neighbours_scalar
 
 
 @intrinsic

@@ -17,6 +17,7 @@ from swarm_guidance.kernel_math import (
     exp_neg,
     g_over_lanes,
     row_neighbours,
+    row_neighbours_scalar,
     row_sums,
 )
 
@@ -202,12 +203,15 @@ def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
 
 @njit(cache=False, error_model="numpy")
 def _row_neighbours_both(x, start, items, bj, bd, rowend, rs2, vector):
-    """The test pass of the kernel's _rows over all rows, by row_neighbours or by the scalar
-    loop it replaces; returns the slots used."""
+    """The test pass of the kernel's _rows over all rows, by row_neighbours (vector 1), by
+    row_neighbours_scalar (2) or by the scalar loop they replaced (0); returns the slots
+    used."""
     w = 0
     for i in range(start.shape[0] - 1):
-        if vector:
+        if vector == 1:
             w = row_neighbours(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
+        elif vector == 2:
+            w = row_neighbours_scalar(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
         else:
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
             for q in range(start[i], start[i + 1]):
@@ -241,17 +245,19 @@ def test_row_neighbours_is_the_scalar_test_bit_for_bit(n, seed, r):
         start[i + 1] = len(items)
     items_a = np.array(items, dtype=np.int64)
     out = []
-    for vector in (False, True):
+    for vector in (0, 1, 2):
         bj = np.full(items_a.size, -1, dtype=np.int64)
         bd = np.full(items_a.size, np.nan)
         rowend = np.zeros(n, dtype=np.int64)
         w = _row_neighbours_both(x, start, items_a, bj, bd, rowend, r * r, vector)
         out.append((w, rowend, bj[:w], bd[:w]))
-    (w0, e0, j0, d0), (w1, e1, j1, d1) = out
-    assert w0 == w1
-    assert np.array_equal(e0, e1)
-    assert np.array_equal(j0, j1)
-    assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
+    w0, e0, j0, d0 = out[0]
+    for w1, e1, j1, d1 in out[1:]:  # the intrinsic, and the plain form the kernel may use
+        assert w0 == w1
+        assert np.array_equal(e0, e1)
+        assert np.array_equal(j0, j1)
+        assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
+
 
 
 @njit(cache=False, error_model="numpy", fastmath={"contract"})
