@@ -376,7 +376,9 @@ def compress_store_native() -> bool:
 
 #: The exact neighbour test of the kernel's pair pass on this CPU. With AVX-512,
 #: :func:`row_neighbours` (eight candidates at a time). Without, LLVM has no compress-store
-#: and scalarises it, a branch per lane, and the plain loop is faster: on a 2-core AMD EPYC
+#: and scalarises it, and the masked gathers, a branch per lane (on Zen 3 the intrinsic
+#: compiles to some 100 conditional jumps and no vector gather or compress), and the plain
+#: loop is faster: on a 2-core AMD EPYC
 #: (Zen 3, AVX2) the test of 19 729 candidates of 1 000 agents took 56-118 us by
 #: :func:`row_neighbours_scalar` against 156-396 us by :func:`row_neighbours`, alternated.
 #: Both give the same slots and values bit for bit (tests/unit/kernel/test_kernel_math.py).
