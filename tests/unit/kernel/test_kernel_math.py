@@ -203,26 +203,15 @@ def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
 
 @njit(cache=False, error_model="numpy")
 def _row_neighbours_both(x, start, items, bj, bd, rowend, rs2, vector):
-    """The test pass of the kernel's _rows over all rows, by row_neighbours (vector 1), by
-    row_neighbours_scalar (2) or by the scalar loop they replaced (0); returns the slots
-    used."""
+    """The test pass of the kernel's _rows over all rows, by row_neighbours or by the scalar
+    loop it replaced (row_neighbours_scalar, which the kernel takes without AVX-512);
+    returns the slots used."""
     w = 0
     for i in range(start.shape[0] - 1):
-        if vector == 1:
+        if vector:
             w = row_neighbours(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
-        elif vector == 2:
-            w = row_neighbours_scalar(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
         else:
-            xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-            for q in range(start[i], start[i + 1]):
-                j = np.uint64(items[q])
-                dx = xi - x[j, 0]
-                dy = yi - x[j, 1]
-                dz = zi - x[j, 2]
-                d2 = dx * dx + dy * dy + dz * dz
-                bj[w] = j
-                bd[w] = d2
-                w += 1 if d2 <= rs2 else 0
+            w = row_neighbours_scalar(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
         rowend[i] = w
     return w
 
@@ -245,18 +234,17 @@ def test_row_neighbours_is_the_scalar_test_bit_for_bit(n, seed, r):
         start[i + 1] = len(items)
     items_a = np.array(items, dtype=np.int64)
     out = []
-    for vector in (0, 1, 2):
+    for vector in (False, True):
         bj = np.full(items_a.size, -1, dtype=np.int64)
         bd = np.full(items_a.size, np.nan)
         rowend = np.zeros(n, dtype=np.int64)
         w = _row_neighbours_both(x, start, items_a, bj, bd, rowend, r * r, vector)
         out.append((w, rowend, bj[:w], bd[:w]))
-    w0, e0, j0, d0 = out[0]
-    for w1, e1, j1, d1 in out[1:]:  # the intrinsic, and the plain form the kernel may use
-        assert w0 == w1
-        assert np.array_equal(e0, e1)
-        assert np.array_equal(j0, j1)
-        assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
+    (w0, e0, j0, d0), (w1, e1, j1, d1) = out
+    assert w0 == w1
+    assert np.array_equal(e0, e1)
+    assert np.array_equal(j0, j1)
+    assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
 
 
 
