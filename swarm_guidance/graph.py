@@ -201,6 +201,9 @@ class Lambda2Warm:
 
     def __init__(self) -> None:
         self.vector: NDArray[np.float64] | None = None
+        #: The compiled solver's block of vectors, (kernel_fiedler.BLOCK, n), the first the
+        #: last Fiedler vector (swarm_guidance.kernel.kernel_lambda2; None until it ran).
+        self.block: NDArray[np.float64] | None = None
         self.iterative = 0  # solves done by LOBPCG
         self.fallback = 0  # solves that fell back to shift-invert Lanczos
 

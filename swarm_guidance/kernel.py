@@ -1519,16 +1519,57 @@ def _lambda2_dense(n: int, pairs: NDArray[np.int64]) -> float:
 def kernel_lambda2(
     n_agents: int, pairs: graph.Pairs, warm: graph.Lambda2Warm | None = None
 ) -> float:
-    """:func:`swarm_guidance.graph.lambda2`, with the dense solve (up to
-    graph.DENSE_LAMBDA2_MAX agents) compiled: the same value to rounding, without Python's
-    overhead on small swarms; above, graph.lambda2 itself."""
+    """:func:`swarm_guidance.graph.lambda2`, compiled: up to graph.DENSE_LAMBDA2_MAX agents
+    the dense solve (the same value to rounding, without Python's overhead on small swarms);
+    above, as the diagnostics do (:func:`diagnostics`), 0.0 exactly when a breadth-first
+    search finds the graph disconnected, else LOBPCG with graph.lambda2's tolerance and
+    residual check by :func:`swarm_guidance.kernel_fiedler.fiedler`, warm-started from
+    ``warm.block``; a solve that misses the check is done again by graph.lambda2 itself."""
     if n_agents < 2:
         return 0.0
-    if n_agents > graph.DENSE_LAMBDA2_MAX:
+    pairs64 = np.ascontiguousarray(pairs, dtype=np.int64).reshape(-1, 2)
+    if n_agents <= graph.DENSE_LAMBDA2_MAX:
+        with graph.solve_threads(n_agents):  # as graph.lambda2's dense solve
+            return float(_lambda2_dense(n_agents, pairs64))
+    block = None if warm is None else warm.block
+    if block is None or block.shape != (FIEDLER_BLOCK, n_agents):
+        block = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, n_agents))
+    lam = _lambda2_sparse(n_agents, pairs64, block, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER)
+    if math.isnan(lam):
         return graph.lambda2(n_agents, pairs, warm)
-    pairs64 = np.ascontiguousarray(pairs, dtype=np.int64)
-    with graph.solve_threads(n_agents):  # as graph.lambda2's dense solve
-        return float(_lambda2_dense(n_agents, pairs64))
+    if warm is not None:
+        warm.block = block
+        warm.iterative += 1
+    return lam
+
+
+@njit(cache=True, error_model="numpy")
+def _lambda2_sparse(n: int, pairs: NDArray[np.int64], X: Array, tol_rel: float,
+                    maxiter: int) -> float:  # fmt: skip
+    """λ2 of the graph of ``pairs`` (m, 2) on n agents: 0.0 if disconnected, else
+    :func:`swarm_guidance.kernel_fiedler.fiedler` from the block X (overwritten with the
+    Ritz vectors), NaN if its solve misses the check. Pairs in any order, either way round."""
+    start = np.zeros(n + 1, dtype=np.int64)
+    for q in range(pairs.shape[0]):
+        start[min(pairs[q, 0], pairs[q, 1]) + 1] += 1
+    for i in range(n):
+        start[i + 1] += start[i]
+    items = np.empty(pairs.shape[0], dtype=np.int64)
+    pos = start[:n].copy()
+    for q in range(pairs.shape[0]):
+        i, j = min(pairs[q, 0], pairs[q, 1]), max(pairs[q, 0], pairs[q, 1])
+        items[pos[i]] = j
+        pos[i] += 1
+    for i in range(n):  # the half list's rows in increasing order
+        items[start[i]:start[i + 1]] = np.sort(items[start[i]:start[i + 1]])
+    indptr, indices = neighbour_rows(n, start, items)
+    if not connected(indptr, indices):
+        return 0.0
+    dmax = 0
+    for i in range(n):
+        dmax = max(dmax, indptr[i + 1] - indptr[i])
+    lam, _ = fiedler(indptr, indices, X, tol_rel * dmax, maxiter)
+    return lam
 
 
 @njit(cache=True, error_model="numpy")

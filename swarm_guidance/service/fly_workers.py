@@ -548,7 +548,7 @@ class AircraftWorkers:
 
 
 #: Record fields that hold wall-clock times, not the flight.
-WALL_FIELDS = frozenset({"compute_s"})
+WALL_FIELDS = frozenset({"compute_s", "diagnostics_s"})
 
 
 def differences(a: object, b: object, path: str = "") -> list[str]:

@@ -191,7 +191,8 @@ class TickRecord:
     airspeed_cmd_mps: Array
     link_age_s: Array
     modes: list[str]
-    compute_s: float = 0.0  # state estimate, law, setpoints (not the MAVLink decode or send)
+    compute_s: float = 0.0  # state estimate, law, setpoints, λ2, V (not the MAVLink I/O)
+    diagnostics_s: float = 0.0  # of compute_s, λ2 and V: computed after the setpoints' send
     vehicle_time_s: Array | None = None  # (n,) each vehicle's time_boot of its last fix
     control: list[str] = field(default_factory=list)  # (n,) authority state (authority.Control)
     why: list[str] = field(default_factory=list)  # (n,) why a vehicle is (not) commanded
@@ -252,6 +253,7 @@ def guide(
     obstacles_m: Array | None = None,
     obstacle_radius_m: Array | None = None,
     obstacle_gain: Array | None = None,
+    diagnostics: bool = True,
 ) -> Guidance:
     """The computation of one tick, without any MAVLink: the control law on the fresh
     vehicles' state, λ2 and V of their graph, and the setpoints within ``limits``; a planar
@@ -262,7 +264,8 @@ def guide(
     from tick to tick; lambda2: False to skip λ2 (NaN); obstacles_m: (m, 3) ENU positions of
     vehicles that do not fly the law (kept clear of by APF repulsion only), or None;
     obstacle_radius_m, obstacle_gain: (m,) each, the bodies' radii and gains (law.md §10.5;
-    None: points of gain 1, as vehicles are).
+    None: points of gain 1, as vehicles are); diagnostics: False to leave λ2 and V out (both
+    NaN), for :func:`guide_diagnostics` to compute later.
     """
     if obstacles_m is None:
         c: Controls = fns.law(sub, target, informed, params)
@@ -271,14 +274,34 @@ def guide(
     else:
         c = fns.law(sub, target, informed, params, obstacles_m=obstacles_m,
                     obstacle_radius_m=obstacle_radius_m, obstacle_gain=obstacle_gain)
-    lam2 = fns.lambda2(sub.n_agents, c.pairs, warm) if lambda2 else math.nan
-    Vval = fns.energy(sub, target, informed, params, c.pairs).V
+    lam2, Vval = math.nan, math.nan
+    if diagnostics:
+        lam2, Vval = guide_diagnostics(sub, target, informed, params, c.pairs, fns=fns,
+                                       warm=warm, lambda2=lambda2)  # fmt: skip
     sp = fns.setpoints(c.a, c.r, c.q, sub.T, sub.N, sub.B, sub.u, sub.R, airspeed_mps, limits)
     if params.model == "2d":  # hold each aircraft's altitude in a planar run
         hold = np.clip(sub.R[:, 2], limits.min_altitude_m, limits.max_altitude_m)
         flat = np.zeros(sub.n_agents)
         sp = replace(sp, altitude_m=hold, climb_mps=flat, pitch_rad=flat)
     return Guidance(c, sp, lam2, Vval)
+
+
+def guide_diagnostics(
+    sub: SwarmState,
+    target: Array,
+    informed: NDArray[np.bool_],
+    params: ControllerParams,
+    pairs: graph.Pairs,
+    *,
+    fns: TickFunctions = NUMPY_TICK,
+    warm: graph.Lambda2Warm | None = None,
+    lambda2: bool = True,
+) -> tuple[float, float]:
+    """λ2 (NaN if ``lambda2`` is False) and V of the fresh vehicles' graph ``pairs`` (the
+    law's, :attr:`Controls.pairs`): what :func:`guide` records beside the setpoints. Neither
+    is flown, so the service computes them after the tick's setpoints are sent."""
+    lam2 = fns.lambda2(sub.n_agents, pairs, warm) if lambda2 else math.nan
+    return lam2, fns.energy(sub, target, informed, params, pairs).V
 
 
 @dataclass
@@ -787,12 +810,11 @@ class GuidanceService:
                 period = 0.0 if act.size <= graph.DENSE_LAMBDA2_MAX else 1.0
             want = now - self._lambda2[1] >= period or act.size != self._lambda2[2]
             g = guide(sub, target, informed[act], air, self.params, self.config.limits,
-                      fns=self._fns, warm=self._lambda2_warm, lambda2=want,
-                      obstacles_m=obs if obs.size else None, obstacle_radius_m=obs_radius,
-                      obstacle_gain=obs_gain)  # fmt: skip
-            if want:
-                self._lambda2 = (g.lambda2, now, act.size)
-            c, sp, lam2, Vval = g.controls, g.setpoints, self._lambda2[0], g.V
+                      fns=self._fns, obstacles_m=obs if obs.size else None,
+                      obstacle_radius_m=obs_radius, obstacle_gain=obs_gain,
+                      diagnostics=False)  # fmt: skip
+            c, sp = g.controls, g.setpoints
+            pairs = c.pairs
             if not self.config.pitch_channel and not is2d:
                 c, sp = self._no_pitch(sub, c, air)
             member_ids = [ids[k] for k in act]
@@ -820,9 +842,21 @@ class GuidanceService:
         compute = (send_start if act.size else time.perf_counter()) - t_compute
         if self.after_sends is not None:
             self.after_sends()  # the tick sends nothing more
+        diag_s = 0.0
+        if act.size:
+            # λ2 and V are recorded, never flown: computed once the setpoints are out
+            t_diag = time.perf_counter()
+            lam2, Vval = guide_diagnostics(sub, target, informed[act], self.params, pairs,
+                                           fns=self._fns, warm=self._lambda2_warm,
+                                           lambda2=want)  # fmt: skip
+            if want:
+                self._lambda2 = (lam2, now, act.size)
+            lam2 = self._lambda2[0]
+            diag_s = time.perf_counter() - t_diag
         vcs = [self.control.of(s) for s in ids]
         rec = TickRecord(
-            compute_s=compute, t=now, ids=ids, active=active, commanded=commanded, state=state,
+            compute_s=compute + diag_s, diagnostics_s=diag_s, t=now, ids=ids, active=active,
+            commanded=commanded, state=state,
             a=a, r=r, q=q,
             terms_a=ta, terms_r=tr_, terms_q=tq, degree=deg, waypoint_index=self.waypoint,
             lambda2=lam2, V=Vval, bank_rad=bank, airspeed_cmd_mps=vcmd,

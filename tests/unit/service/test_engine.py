@@ -2,6 +2,8 @@
 
 import numpy as np
 import pytest
+import scipy.sparse
+import scipy.sparse.csgraph
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -9,6 +11,7 @@ from swarm_guidance import graph
 from swarm_guidance.control import compute_controls
 from swarm_guidance.energy import energy
 from swarm_guidance.kernel import kernel_controls, kernel_energy, kernel_lambda2
+from swarm_guidance.kernel_fiedler import BLOCK as FIEDLER_BLOCK
 from swarm_guidance.params import ControllerParams, Extensions, Gains, Saturation
 from swarm_guidance.service.service import ServiceConfig
 from tests.unit.swarm_guidance.test_control import random_state
@@ -65,11 +68,64 @@ def test_kernel_lambda2_equals_lambda2(n, seed, r_sen):
     assert kernel_lambda2(n, pairs) == pytest.approx(want, rel=1e-10, abs=1e-10)
 
 
-def test_kernel_lambda2_hands_large_swarms_to_the_sparse_solver():
+def _dense_lambda2(n, pairs):
+    return max(float(np.linalg.eigvalsh(graph.laplacian(n, pairs))[1]), 0.0)
+
+
+@settings(max_examples=12, deadline=None)
+@given(st.integers(graph.DENSE_LAMBDA2_MAX + 1, graph.DENSE_LAMBDA2_MAX + 60),
+       st.integers(0, 2**32 - 1), st.floats(25.0, 60.0))  # fmt: skip
+def test_kernel_lambda2_of_large_swarms_is_the_dense_value(n, seed, r_sen):
+    """Above DENSE_LAMBDA2_MAX the compiled LOBPCG: within graph.lambda2's check of the dense
+    eigenvalue (LOBPCG_TOL times the largest degree), and 0.0 exactly when split; the radii
+    give connected and split graphs alike."""
+    R = np.random.default_rng(seed).uniform(0.0, 150.0, (n, 3))
+    pairs = graph.pairs_direct(R, r_sen)
+    warm = graph.Lambda2Warm()
+    got = kernel_lambda2(n, pairs, warm)
+    want = _dense_lambda2(n, pairs)
+    if scipy.sparse.csgraph.connected_components(
+        scipy.sparse.coo_matrix((np.ones(len(pairs)), pairs.T), shape=(n, n)), directed=False
+    )[0] > 1:
+        assert got == 0.0
+        return
+    dmax = graph.degree(n, pairs).max()
+    assert abs(got - want) <= graph.LOBPCG_TOL * dmax
+    assert warm.block is not None and warm.block.shape == (FIEDLER_BLOCK, n)
+    assert warm.iterative == 1 and warm.fallback == 0
+
+
+def test_kernel_lambda2_carries_its_warm_start_from_tick_to_tick():
+    """Along a swarm that moves a little from one tick to the next, each solve starts from
+    the block the last one left, and each value is the dense one."""
+    n = graph.DENSE_LAMBDA2_MAX + 40
+    rng = np.random.default_rng(3)
+    R = rng.uniform(0.0, 120.0, (n, 3))
+    v = rng.normal(0.0, 1.0, (n, 3))
+    warm = graph.Lambda2Warm()
+    blocks = []
+    for k in range(6):
+        pairs = graph.pairs_direct(R + 0.5 * k * v, 45.0)
+        got = kernel_lambda2(n, pairs, warm)
+        assert abs(got - _dense_lambda2(n, pairs)) <= graph.LOBPCG_TOL * graph.degree(
+            n, pairs).max()  # fmt: skip
+        blocks.append(warm.block.copy())
+    assert warm.iterative == 6
+    # the first vector of each block is the Fiedler vector of its tick: close from tick to tick
+    for a, b in zip(blocks, blocks[1:], strict=False):
+        assert abs(float(a[0] @ b[0])) > 0.9 * np.linalg.norm(a[0]) * np.linalg.norm(b[0])
+
+
+def test_kernel_lambda2_hands_a_missed_solve_to_graph_lambda2(monkeypatch):
+    """A solve that misses its check (here: one iteration allowed) is done again by
+    graph.lambda2 itself, with the same value."""
     n = graph.DENSE_LAMBDA2_MAX + 1
     path = np.stack([np.arange(n - 1), np.arange(1, n)], 1)
+    monkeypatch.setattr(graph, "LOBPCG_MAXITER", 1)
     warm = graph.Lambda2Warm()
     got = kernel_lambda2(n, path, warm)
-    assert got == pytest.approx(graph.lambda2(n, path), rel=1e-9)
-    assert warm.iterative + warm.fallback == 1
+    assert got == pytest.approx(_dense_lambda2(n, path), rel=1e-9)
+    assert warm.block is None  # the compiled solve was not taken
+    assert warm.iterative + warm.fallback == 1  # graph.lambda2's own count
     assert kernel_lambda2(1, np.empty((0, 2), dtype=np.intp)) == 0.0
+    assert kernel_lambda2(n, np.empty((0, 2), dtype=np.intp)) == 0.0
