@@ -240,10 +240,12 @@ def _bench_service(
 def _service_ticks(
     sc: Scenario, states: list[SwarmState], law: Callable[..., Any] | None = None
 ) -> np.ndarray:
-    """TickRecord.compute_s of a GuidanceService fed the states as MAVLink telemetry (system
-    ids 1..n, decoded by pymavlink), one tick per state on a simulated clock: the whole
-    per-tick computation of the service, state estimate to setpoints, without the decode and
-    the send. Its link listens on loopback and has no peer, so nothing is sent anywhere."""
+    """TickRecord.compute_s and .diagnostics_s, (ticks, 2), of a GuidanceService fed the
+    states as MAVLink telemetry (system ids 1..n, decoded by pymavlink), one tick per state on
+    a simulated clock: the whole per-tick computation of the service, state estimate to
+    setpoints, λ2 and V, without the decode and the send; and the part of it after the
+    setpoints were sent (λ2 and V). Its link listens on loopback and has no peer, so nothing
+    is sent anywhere."""
     replay, links, clock, service = _bench_service(sc, law)
     out = []
     try:
@@ -254,7 +256,7 @@ def _service_ticks(
             rec = service.tick()
             if rec is None or not rec.active.all():
                 raise RuntimeError(f"tick {k}: the service did not take every vehicle")
-            out.append(rec.compute_s)
+            out.append((rec.compute_s, rec.diagnostics_s))
     finally:
         links.close()
     return np.array(out)
@@ -276,8 +278,9 @@ def case_service(n_agents: int, seconds: float = 3.0) -> Result:
                                             sc.params), 0.3)  # fmt: skip
     full = None
     if n_agents <= 255:
-        full = _service_ticks(sc, states)[1:]  # (the first tick also builds the tracks)
-        full_dense = _service_ticks(sc, states, dense_law)[1:]
+        both = _service_ticks(sc, states)[1:]  # (the first tick also builds the tracks)
+        full, before_send = both[:, 0], both[:, 0] - both[:, 1]
+        full_dense = _service_ticks(sc, states, dense_law)[1:, 0]
         tick, ref = float(np.median(full)), float(np.median(full_dense))
         what, ref_note = "service tick", "the same service with the dense numpy law"
     else:
@@ -290,6 +293,8 @@ def case_service(n_agents: int, seconds: float = 3.0) -> Result:
     r.extra["measured"] = f"median {what} over {len(states)} ticks at {SERVICE_RATE_HZ:g} Hz"
     if full is not None:
         r.extra["service_tick_max_ms"] = round(float(np.max(full)) * 1e3, 3)
+        # the setpoints go out before λ2 and V are computed (they are only recorded)
+        r.extra["until_setpoints_median_ms"] = round(float(np.median(before_send)) * 1e3, 3)
     r.extra["guide_median_ms"] = round(float(np.median(kernel_guide)) * 1e3, 3)
     r.extra["guide_max_ms"] = round(float(np.max(kernel_guide)) * 1e3, 3)
     r.extra["guide_dense_median_ms"] = round(float(np.median(dense_guide)) * 1e3, 3)
