@@ -9,11 +9,13 @@ simulated aircraft in lock-step on simulated time. Each :meth:`GuidanceService.t
 3. applies the waypoint rule (:func:`mission.advance_waypoint`) and evaluates the control law
    with :func:`swarm_guidance.control.compute_controls` — the very function the simulator
    integrates;
-4. turns (a, r, q) into limited setpoints and sends them through the autopilot adapter.
+4. turns (a, r, q) into limited setpoints and sends them through the autopilot adapter;
+5. then computes λ2 and V of the swarm's graph for the record (:func:`guide_diagnostics`:
+   neither is flown, so neither delays a setpoint).
 
-Steps 3 and 4 without any MAVLink are :func:`guide`. With the default engine the law, V, a
-small swarm's λ2 and the setpoints run through their compiled equivalents in
-:mod:`swarm_guidance.kernel` (each tested equal to the numpy function it replaces).
+Steps 3 to 5 without any MAVLink are :func:`guide`. With the default engine the law, V, λ2
+and the setpoints run through their compiled equivalents in :mod:`swarm_guidance.kernel`
+(each tested equal to the numpy function it replaces).
 """
 
 from __future__ import annotations

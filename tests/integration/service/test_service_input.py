@@ -17,7 +17,7 @@ import time
 from collections import Counter
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -343,3 +343,47 @@ def test_a_fix_stamped_far_ahead_does_not_lock_the_vehicle_out():
         rec = r.service.last_record
         assert rec is not None
         assert rec.link_age_s[0] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_lambda2_and_v_are_computed_after_the_setpoints_are_out():
+    """λ2 and V are only recorded: the tick sends every vehicle's setpoints first. When the
+    service computes them, the aircraft's socket already holds this tick's setpoints; the
+    record carries the values computed then, and their time is part of compute_s."""
+    with rig() as r:
+        fns = r.service._fns
+        seen: dict[str, list[Counter[str]]] = {"lambda2": [], "energy": []}
+
+        def waiting() -> Counter[str]:
+            kinds: Counter[str] = Counter()
+            while True:
+                try:
+                    data = r.sky.socks[0].recv(65535)
+                except BlockingIOError:
+                    return kinds
+                parser = mavlink2.MAVLink(None)
+                kinds.update(m.get_type() for m in parser.parse_buffer(data) or [])
+
+        values: dict[str, float] = {}
+
+        def lambda2(*args: Any, **kw: Any) -> float:
+            seen["lambda2"].append(waiting())
+            values["lambda2"] = fns.lambda2(*args, **kw)
+            return values["lambda2"]
+
+        def energy(*args: Any, **kw: Any) -> Any:
+            seen["energy"].append(waiting())
+            e = fns.energy(*args, **kw)
+            values["V"] = e.V
+            return e
+
+        r.service._fns = replace(fns, lambda2=lambda2, energy=energy)
+        r.deliver()
+        rec = r.service.tick()
+        assert rec is not None
+        assert len(seen["lambda2"]) == 1
+        assert len(seen["energy"]) == 1
+        setpoints = seen["lambda2"][0]
+        assert setpoints["SET_POSITION_TARGET_GLOBAL_INT"] + setpoints["SET_ATTITUDE_TARGET"] > 0
+        assert rec.lambda2 == values["lambda2"]
+        assert rec.V == values["V"]
+        assert 0.0 < rec.diagnostics_s < rec.compute_s

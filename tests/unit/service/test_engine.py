@@ -1,5 +1,7 @@
 """The service's per-tick law through the compiled kernel equals the reference law."""
 
+import itertools
+
 import numpy as np
 import pytest
 import scipy.sparse
@@ -91,8 +93,10 @@ def test_kernel_lambda2_of_large_swarms_is_the_dense_value(n, seed, r_sen):
         return
     dmax = graph.degree(n, pairs).max()
     assert abs(got - want) <= graph.LOBPCG_TOL * dmax
-    assert warm.block is not None and warm.block.shape == (FIEDLER_BLOCK, n)
-    assert warm.iterative == 1 and warm.fallback == 0
+    assert warm.block is not None
+    assert warm.block.shape == (FIEDLER_BLOCK, n)
+    assert warm.iterative == 1
+    assert warm.fallback == 0
 
 
 def test_kernel_lambda2_carries_its_warm_start_from_tick_to_tick():
@@ -112,7 +116,7 @@ def test_kernel_lambda2_carries_its_warm_start_from_tick_to_tick():
         blocks.append(warm.block.copy())
     assert warm.iterative == 6
     # the first vector of each block is the Fiedler vector of its tick: close from tick to tick
-    for a, b in zip(blocks, blocks[1:], strict=False):
+    for a, b in itertools.pairwise(blocks):
         assert abs(float(a[0] @ b[0])) > 0.9 * np.linalg.norm(a[0]) * np.linalg.norm(b[0])
 
 
