@@ -385,5 +385,5 @@ def test_lambda2_and_v_are_computed_after_the_setpoints_are_out():
         setpoints = seen["lambda2"][0]
         assert setpoints["SET_POSITION_TARGET_GLOBAL_INT"] + setpoints["SET_ATTITUDE_TARGET"] > 0
         assert rec.lambda2 == values["lambda2"]
-        assert rec.V == values["V"]
+        assert values["V"] == rec.V
         assert 0.0 < rec.diagnostics_s < rec.compute_s
