@@ -1543,6 +1543,15 @@ def kernel_lambda2(
     return lam
 
 
+def compile_lambda2_sparse() -> None:
+    """Compile (or load from numba's cache) the solve :func:`kernel_lambda2` uses above
+    graph.DENSE_LAMBDA2_MAX agents, on a 3-agent path: for the service's warm-up, so that
+    the first λ2 of a large swarm does not wait seconds for numba."""
+    X = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, 3))
+    path = np.array([[0, 1], [1, 2]], dtype=np.int64)
+    _lambda2_sparse(3, path, X, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER)
+
+
 @njit(cache=True, error_model="numpy")
 def _lambda2_sparse(n: int, pairs: NDArray[np.int64], X: Array, tol_rel: float,
                     maxiter: int) -> float:  # fmt: skip

@@ -190,7 +190,9 @@ def flyable(sc: Scenario, limits: VehicleLimits, aircraft_cruise_mps: float) -> 
 class ClosedLoop:
     """The aircraft, their endpoints and the service, stepped together.
 
-    ``on_tick(loop, record)`` is called after every control tick (fault injection, status).
+    :meth:`run` calls ``on_tick(loop, record)`` after every control tick (fault injection)
+    and ``on_record(loop, record)`` (status, view: it only looks, and the next period need
+    not wait for it).
 
     With ``opts.aircraft_processes`` the aircraft fly in child processes
     (:class:`~swarm_guidance.service.fly_workers.AircraftWorkers`): :attr:`time_s`,
@@ -360,7 +362,15 @@ class ClosedLoop:
         self,
         duration_s: float,
         on_tick: Callable[[ClosedLoop, TickRecord | None], None] | None = None,
+        on_record: Callable[[ClosedLoop, TickRecord | None], None] | None = None,
     ) -> None:
+        """Fly ``duration_s`` of simulated time, a control period then a tick at a time.
+
+        ``on_tick(loop, record)`` after every tick may change the flight (cut a link, talk
+        to the service as a pilot would): the next period waits for it. ``on_record(loop,
+        record)``, also after every tick, only looks (prints, publishes, paces the wall
+        clock) and must change nothing the flight depends on: with the aircraft in workers
+        the next period may already be under way while it runs."""
         period = 1.0 / self.opts.rate_hz
         t_end = self.time_s + duration_s
         try:
@@ -374,6 +384,8 @@ class ClosedLoop:
                 rec = self.tick()
                 if on_tick is not None:
                     on_tick(self, rec)
+                if on_record is not None:
+                    on_record(self, rec)
         finally:
             self._next_steps = None
             if self._started_steps is not None and not (
@@ -435,14 +447,16 @@ def _start_workers(opts: FlyOptions, n: int, rc: RunnerConfig,
 def fly(
     sc: Scenario, opts: FlyOptions, out: Path | None = None,
     on_tick: Callable[[ClosedLoop, TickRecord | None], None] | None = None,
+    on_record: Callable[[ClosedLoop, TickRecord | None], None] | None = None,
 ) -> FlownRun:  # fmt: skip
-    """Fly ``sc`` in the closed loop; returns the record (also written to ``out`` if given)."""
+    """Fly ``sc`` in the closed loop; returns the record (also written to ``out`` if given).
+    ``on_tick``, ``on_record``: as for :meth:`ClosedLoop.run`."""
     loop = ClosedLoop(sc, opts, out)
     duration = opts.duration_s or sc.duration
     wall0 = time.perf_counter()
     sim0 = loop.time_s
     try:
-        loop.run(duration, on_tick)
+        loop.run(duration, on_tick, on_record)
     finally:
         wall = time.perf_counter() - wall0
         sim_s = loop.time_s - sim0

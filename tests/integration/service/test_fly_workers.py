@@ -84,13 +84,16 @@ def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs
     assert differences(here.recorder.rows[:3], there.recorder.rows[1:4]) != []  # it can see
 
 
-def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing():
-    """With nothing to run between ticks, the workers start each period once the tick has
-    sent its setpoints, while it finishes its record: every period but the last, and the
-    records and aircraft states are those of the aircraft in-process (the telemetry taken in
-    while they step)."""
+@pytest.mark.parametrize("observer", [False, True])
+def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing(observer):
+    """With nothing to run between ticks but an observer (``on_record``, as the fly command's
+    status line and view), the workers start each period once the tick has sent its
+    setpoints, while it finishes its record: every period but the last, and the records and
+    aircraft states are those of the aircraft in-process (the telemetry taken in while they
+    step). The observer sees every tick's record."""
     sc = load_scenario(THESIS / "3d-run1.toml")
     out = []
+    seen: list[list[object]] = [[], []]
     for processes in (0, 2):
         loop = ClosedLoop(sc, FlyOptions(base_port=30760, tlog=False, early_telemetry=True,
                                          aircraft_processes=processes))  # fmt: skip
@@ -112,8 +115,11 @@ def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing():
                 prefetch(links, now)
 
             loop.service.prefetch = counting
+        def look(lp, rec, mine=seen[processes // 2]):
+            mine.append(rec)
+
         try:
-            loop.run(3.0)
+            loop.run(3.0, on_record=look if observer else None)
             if processes:
                 assert sum(taken_early) > 60  # telemetry was taken in while they stepped
             out.append((loop.recorder.rows, loop.aircraft_state(), loop.ticks, early))
@@ -124,6 +130,11 @@ def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing():
     assert sum(early) == len(early) - 1 >= 50  # the last tick has no period after it
     assert differences(rows0, rows1) == []
     assert differences(state0, state1) == []
+    if observer:
+        assert len(seen[0]) == len(seen[1]) == 60
+        assert differences([r for r in seen[1] if r is not None], rows1) == []
+    else:
+        assert seen == [[], []]
 
 
 @pytest.mark.parametrize("start", ["circling", "tangent"])
