@@ -53,7 +53,7 @@ def _crc(data: bytes | bytearray) -> int:
 class _Plan:
     """How to turn one message type's unpacked payload into its constructor's arguments."""
 
-    __slots__ = ("arrays", "cls", "crc_extra", "order", "size", "strings", "unpack")
+    __slots__ = ("arrays", "cls", "crc_extra", "order", "pick", "size", "strings", "unpack")
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -70,8 +70,18 @@ class _Plan:
             self.order = [(sum(lengths[:o]), lengths[o]) for o in orders]
         fmt = cls.unpacker.format
         self.strings = "s" in (fmt if isinstance(fmt, str) else fmt.decode())
+        # without arrays or strings, the fields are the unpacked tuple in the constructor's
+        # order: the tuple itself where the orders agree (GLOBAL_POSITION_INT, ATTITUDE, ...),
+        # else picked in C
+        idx = [i for i, _ in self.order]
+        self.pick: Any = None
+        if not self.arrays and not self.strings and len(idx) > 1:
+            self.pick = None if idx == list(range(len(idx))) else operator.itemgetter(*idx)
 
-    def fields(self, t: tuple[Any, ...]) -> list[Any]:
+    def fields(self, t: tuple[Any, ...]) -> Sequence[Any]:
+        if not self.arrays and not self.strings and len(self.order) > 1:
+            return t if self.pick is None else self.pick(t)
+        out: list[Any]
         if not self.arrays:
             out = [t[i] for i, _ in self.order]
         else:
