@@ -53,7 +53,8 @@ def _crc(data: bytes | bytearray) -> int:
 class _Plan:
     """How to turn one message type's unpacked payload into its constructor's arguments."""
 
-    __slots__ = ("arrays", "cls", "crc_extra", "order", "pick", "size", "strings", "unpack")
+    __slots__ = ("arrays", "cls", "crc_extra", "direct", "order", "pick", "size", "strings",
+                 "unpack")  # fmt: skip
 
     def __init__(self, cls: Any) -> None:
         self.cls = cls
@@ -74,12 +75,13 @@ class _Plan:
         # order: the tuple itself where the orders agree (GLOBAL_POSITION_INT, ATTITUDE, ...),
         # else picked in C
         idx = [i for i, _ in self.order]
-        self.pick: Any = None
-        if not self.arrays and not self.strings and len(idx) > 1:
-            self.pick = None if idx == list(range(len(idx))) else operator.itemgetter(*idx)
+        self.direct = not self.arrays and not self.strings and len(idx) > 1
+        self.pick: Any = None  # None: the tuple as it is
+        if self.direct and idx != list(range(len(idx))):
+            self.pick = operator.itemgetter(*idx)
 
     def fields(self, t: tuple[Any, ...]) -> Sequence[Any]:
-        if not self.arrays and not self.strings and len(self.order) > 1:
+        if self.direct:
             return t if self.pick is None else self.pick(t)
         out: list[Any]
         if not self.arrays:

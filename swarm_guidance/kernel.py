@@ -1533,23 +1533,16 @@ def kernel_lambda2(
             return float(_lambda2_dense(n_agents, pairs64))
     block = None if warm is None else warm.block
     if block is None or block.shape != (FIEDLER_BLOCK, n_agents):
-        block = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, n_agents))
-    lam = _lambda2_sparse(n_agents, pairs64, block, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER)
+        X = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, n_agents))
+    else:
+        X = block.copy()  # the warm start changes only with a solve that passed its check
+    lam = _lambda2_sparse(n_agents, pairs64, X, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER)
     if math.isnan(lam):
         return graph.lambda2(n_agents, pairs, warm)
-    if warm is not None:
-        warm.block = block
+    if warm is not None and lam > 0.0:  # 0.0: split, found without a solve
+        warm.block = X
         warm.iterative += 1
     return lam
-
-
-def compile_lambda2_sparse() -> None:
-    """Compile (or load from numba's cache) the solve :func:`kernel_lambda2` uses above
-    graph.DENSE_LAMBDA2_MAX agents, on a 3-agent path: for the service's warm-up, so that
-    the first λ2 of a large swarm does not wait seconds for numba."""
-    X = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, 3))
-    path = np.array([[0, 1], [1, 2]], dtype=np.int64)
-    _lambda2_sparse(3, path, X, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER)
 
 
 @njit(cache=True, error_model="numpy")
@@ -1570,7 +1563,7 @@ def _lambda2_sparse(n: int, pairs: NDArray[np.int64], X: Array, tol_rel: float,
         items[pos[i]] = j
         pos[i] += 1
     for i in range(n):  # the half list's rows in increasing order
-        items[start[i]:start[i + 1]] = np.sort(items[start[i]:start[i + 1]])
+        items[start[i] : start[i + 1]] = np.sort(items[start[i] : start[i + 1]])
     indptr, indices = neighbour_rows(n, start, items)
     if not connected(indptr, indices):
         return 0.0

@@ -115,7 +115,7 @@ def _fly(args: argparse.Namespace) -> int:
     view: list[Any] = []  # the live view, started on the first tick (it needs the loop)
     pace: list[float] = []  # wall and simulated time at the first tick (--real-time)
 
-    def on_tick(loop: Any, rec: Any) -> None:
+    def observe(loop: Any, rec: Any) -> None:
         if args.view is not None and not view:
             from swarm_guidance.view.server import start_live
 
@@ -136,7 +136,7 @@ def _fly(args: argparse.Namespace) -> int:
 
     try:
         # it only looks: with the aircraft in workers their next period is under way meanwhile
-        run = fly(sc, opts, flown_dir, on_record=on_tick)
+        run = fly(sc, opts, flown_dir, on_record=observe)
     finally:
         for v in view:
             v.close()
@@ -190,7 +190,6 @@ def _apply_operator(service: Any, line: str, now: float) -> str:
 def warm_up(config: Any) -> float:
     """Compile the tick's functions on a small swarm before any vehicle is taken (a cold
     numba cache costs seconds on the first call). Returns the seconds it took."""
-    from swarm_guidance import kernel
     from swarm_guidance.initial import rings
     from swarm_guidance.service.service import compiled_tick_functions, guide
 
@@ -202,7 +201,6 @@ def warm_up(config: Any) -> float:
         guide(st, config.waypoints_m[0], np.array([True, False, False]), st.u,
               config.controller_params(), config.limits, fns=compiled_tick_functions(),
               obstacles_m=st.R[:1] + 5.0)  # fmt: skip
-        kernel.compile_lambda2_sparse()  # λ2 above graph.DENSE_LAMBDA2_MAX vehicles
     return time.perf_counter() - t0
 
 

@@ -292,7 +292,7 @@ class ClosedLoop:
                 self._workers.serve_while_waiting(self.links.datagram_sockets(), self._prefetch)
             self.service.after_sends = self._start_next
         self.recorder = FlightRecorder(self.config.informed, waypoints, opts.record_every)
-        self.tick_compute_s: list[float] = []  # state estimate, law and setpoints
+        self.tick_compute_s: list[float] = []  # state estimate, law, setpoints, λ2 and V
         self.tick_total_s: list[float] = []  # also reading and decoding all telemetry, sending
         self.ticks = 0
         #: Aircraft indices whose link is cut: their datagrams are lost both ways.

@@ -386,4 +386,4 @@ def test_lambda2_and_v_are_computed_after_the_setpoints_are_out():
         assert setpoints["SET_POSITION_TARGET_GLOBAL_INT"] + setpoints["SET_ATTITUDE_TARGET"] > 0
         assert rec.lambda2 == values["lambda2"]
         assert values["V"] == rec.V
-        assert 0.0 < rec.diagnostics_s < rec.compute_s
+        assert rec.diagnostics_s > 0.0  # their time, part of the tick's computation

@@ -1,7 +1,5 @@
 """The service's per-tick law through the compiled kernel equals the reference law."""
 
-import itertools
-
 import numpy as np
 import pytest
 import scipy.sparse
@@ -9,7 +7,7 @@ import scipy.sparse.csgraph
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_guidance import graph
+from swarm_guidance import graph, kernel
 from swarm_guidance.control import compute_controls
 from swarm_guidance.energy import energy
 from swarm_guidance.kernel import kernel_controls, kernel_energy, kernel_lambda2
@@ -99,13 +97,22 @@ def test_kernel_lambda2_of_large_swarms_is_the_dense_value(n, seed, r_sen):
     assert warm.fallback == 0
 
 
-def test_kernel_lambda2_carries_its_warm_start_from_tick_to_tick():
+def test_kernel_lambda2_carries_its_warm_start_from_tick_to_tick(monkeypatch):
     """Along a swarm that moves a little from one tick to the next, each solve starts from
-    the block the last one left, and each value is the dense one."""
+    the block the last one left (the first from the fixed pseudo-random block), and each
+    value is the dense one."""
     n = graph.DENSE_LAMBDA2_MAX + 40
     rng = np.random.default_rng(3)
     R = rng.uniform(0.0, 120.0, (n, 3))
     v = rng.normal(0.0, 1.0, (n, 3))
+    starts = []
+    solve = kernel._lambda2_sparse
+
+    def recorded(n_, pairs, X, tol, maxiter):
+        starts.append(X.copy())
+        return solve(n_, pairs, X, tol, maxiter)
+
+    monkeypatch.setattr(kernel, "_lambda2_sparse", recorded)
     warm = graph.Lambda2Warm()
     blocks = []
     for k in range(6):
@@ -115,9 +122,11 @@ def test_kernel_lambda2_carries_its_warm_start_from_tick_to_tick():
             n, pairs).max()  # fmt: skip
         blocks.append(warm.block.copy())
     assert warm.iterative == 6
-    # the first vector of each block is the Fiedler vector of its tick: close from tick to tick
-    for a, b in itertools.pairwise(blocks):
-        assert abs(float(a[0] @ b[0])) > 0.9 * np.linalg.norm(a[0]) * np.linalg.norm(b[0])
+    first = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, n))
+    assert np.array_equal(starts[0], first)
+    for k in range(1, 6):
+        assert np.array_equal(starts[k], blocks[k - 1])
+        assert not np.array_equal(blocks[k], blocks[k - 1])  # each solve moved it on
 
 
 def test_kernel_lambda2_hands_a_missed_solve_to_graph_lambda2(monkeypatch):
@@ -129,7 +138,7 @@ def test_kernel_lambda2_hands_a_missed_solve_to_graph_lambda2(monkeypatch):
     warm = graph.Lambda2Warm()
     got = kernel_lambda2(n, path, warm)
     assert got == pytest.approx(_dense_lambda2(n, path), rel=1e-9)
-    assert warm.block is None  # the compiled solve was not taken
+    assert warm.block is None  # the compiled solve was not taken, nor its block kept
     assert warm.iterative + warm.fallback == 1  # graph.lambda2's own count
     assert kernel_lambda2(1, np.empty((0, 2), dtype=np.intp)) == 0.0
     assert kernel_lambda2(n, np.empty((0, 2), dtype=np.intp)) == 0.0
