@@ -111,10 +111,15 @@ class RejoinMemory:
             c, v = R.mean(axis=0), V.mean(axis=0)
             for s in new:
                 self.seen[s] = (c.copy(), v.copy(), now)
+        # the neighbours' centroid and mean velocity of every vehicle that has neighbours, in
+        # two divisions (each row is the quotient a row's own division gives)
+        has = deg > 0
+        one = np.where(has, deg, 1.0)[:, None]
+        centroid, mean_v = nbr_sum / one, vel_sum / one
         rows, goals = [], []
         for k, s in enumerate(ids):
-            if deg[k] > 0:
-                self.seen[s] = (nbr_sum[k] / deg[k], vel_sum[k] / deg[k], now)
+            if has[k]:
+                self.seen[s] = (centroid[k], mean_v[k], now)
                 self.alone_since.pop(s, None)
                 if (self.config.enabled and hold is not None and not informed[k]
                         and nearest[k] > hold * sensing_range):  # fmt: skip
