@@ -1409,18 +1409,24 @@ def _diagnostics_sparse_run(
         if not want_lambda2:
             out[k, 4] = np.nan
             continue
-        if n < 2:
-            out[k, 4] = 0.0
-            continue
-        indptr, indices = neighbour_rows(n, hstart, hitems[:w])
-        if not connected(indptr, indices):
-            out[k, 4] = 0.0
-            continue
-        dmax = 0
-        for i in range(n):
-            dmax = max(dmax, indptr[i + 1] - indptr[i])
-        lam, _ = fiedler(indptr, indices, X, tol_rel * dmax, maxiter)
-        out[k, 4] = lam
+        out[k, 4] = 0.0 if n < 2 else _lambda2_half(n, hstart, hitems[:w], X, tol_rel, maxiter)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _lambda2_half(n: int, start: NDArray[np.int64], items: NDArray[np.int64], X: Array,
+                  tol_rel: float, maxiter: int) -> float:  # fmt: skip
+    """λ2 of the graph of the half list (start, items) (rows in increasing order), n >= 2: 0.0
+    if it is disconnected, else :func:`swarm_guidance.kernel_fiedler.fiedler` from the block
+    X (overwritten with the Ritz vectors) with tol = tol_rel times the largest degree; NaN if
+    that solve missed its check."""
+    indptr, indices = neighbour_rows(n, start, items)
+    if not connected(indptr, indices):
+        return 0.0
+    dmax = 0
+    for i in range(n):
+        dmax = max(dmax, indptr[i + 1] - indptr[i])
+    lam, _ = fiedler(indptr, indices, X, tol_rel * dmax, maxiter)
+    return lam
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
@@ -1548,9 +1554,8 @@ def kernel_lambda2(
 @njit(cache=True, error_model="numpy")
 def _lambda2_sparse(n: int, pairs: NDArray[np.int64], X: Array, tol_rel: float,
                     maxiter: int) -> float:  # fmt: skip
-    """λ2 of the graph of ``pairs`` (m, 2) on n agents: 0.0 if disconnected, else
-    :func:`swarm_guidance.kernel_fiedler.fiedler` from the block X (overwritten with the
-    Ritz vectors), NaN if its solve misses the check. Pairs in any order, either way round."""
+    """:func:`_lambda2_half` of the graph of ``pairs`` (m, 2) on n agents, pairs in any
+    order, either way round."""
     start = np.zeros(n + 1, dtype=np.int64)
     for q in range(pairs.shape[0]):
         start[min(pairs[q, 0], pairs[q, 1]) + 1] += 1
@@ -1564,14 +1569,7 @@ def _lambda2_sparse(n: int, pairs: NDArray[np.int64], X: Array, tol_rel: float,
         pos[i] += 1
     for i in range(n):  # the half list's rows in increasing order
         items[start[i] : start[i + 1]] = np.sort(items[start[i] : start[i + 1]])
-    indptr, indices = neighbour_rows(n, start, items)
-    if not connected(indptr, indices):
-        return 0.0
-    dmax = 0
-    for i in range(n):
-        dmax = max(dmax, indptr[i + 1] - indptr[i])
-    lam, _ = fiedler(indptr, indices, X, tol_rel * dmax, maxiter)
-    return lam
+    return _lambda2_half(n, start, items, X, tol_rel, maxiter)
 
 
 @njit(cache=True, error_model="numpy")
