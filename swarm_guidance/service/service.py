@@ -319,7 +319,7 @@ class ServiceCounters:
     refusals: int = 0  # COMMAND_ACKs other than ACCEPTED / IN_PROGRESS
     failsafes: int = 0
     reboots: int = 0
-    lost_to_pilot: int = 0
+    lost_to_pilot: int = 0  # vehicles lost to a mode change by someone else (a pilot)
 
 
 CMD_SET_MESSAGE_INTERVAL = 511
@@ -523,7 +523,12 @@ class GuidanceService:
             tr = self._track(sysid, now)
             if tr is not None:
                 tr.update_heartbeat(int(msg.custom_mode), bool(msg.base_mode & 128), now)
+                before = len(self.control.events)
                 self.control.heartbeat(sysid, tr.custom_mode, now)
+                # a mode the service did not ask for, not announced as a failsafe
+                self.counters.lost_to_pilot += sum(
+                    e.kind == "lost" for e in self.control.events[before:]
+                )
             return
         if kind == "COMMAND_ACK":
             if sysid in self.tracks and self._for_us(msg):

@@ -92,6 +92,7 @@ def test_a_ground_station_mode_change_ends_control_for_good_and_the_rest_are_rel
         assert vc.state is Control.LOST
         assert "RTL" in vc.reason
         assert any(e.kind == "lost" and e.system_id == 3 for e in loop.service.control.events)
+        assert loop.service.counters.lost_to_pilot == 1
         # from the first HEARTBEAT showing RTL, vehicle 3 is neither commanded nor a neighbour
         late = [r for r in records if r.t > loop.sim.time_s - 12.0]
         assert not any(r.commanded[2] for r in late)
@@ -125,6 +126,7 @@ def test_a_failsafe_is_reported_and_respected():
         vc = loop.service.control.vehicles[2]
         assert vc.state is Control.LOST
         assert loop.service.counters.failsafes == 1
+        assert loop.service.counters.lost_to_pilot == 0  # the autopilot's own, announced
         assert any(e.kind == "failsafe" and e.system_id == 2 for e in loop.service.control.events)
         assert loop.runner.autopilots[1].mode == RTL
         assert not loop.service.last_record.commanded[1]
