@@ -188,7 +188,7 @@ def _apply_operator(service: Any, line: str, now: float) -> str:
 
 
 def warm_up(config: Any) -> float:
-    """Compile the tick's functions on a small swarm before any vehicle is taken (a cold
+    """Compile the tick's functions on a small swarm before any link is opened (a cold
     numba cache costs seconds on the first call). Returns the seconds it took."""
     from swarm_guidance.initial import rings
     from swarm_guidance.service.service import compiled_tick_functions, guide
@@ -325,6 +325,28 @@ def _serve(args: argparse.Namespace) -> int:
         origin = tuple(_floats(args.origin, "origin", 3)) if args.origin else None
         wl = load_local_waypoints(args.mission, origin)  # type: ignore[arg-type]
         waypoints, origin_t = np.asarray(wl.enu_m), tuple(wl.origin)
+
+    def config_for(waypoints_m: Any, origin: Any) -> Any:
+        return ServiceConfig(
+            params=params, waypoints_m=waypoints_m, origin=origin,
+            informed=frozenset(_ids(args.informed, "informed")),
+            vehicles=tuple(_ids(args.vehicles, "vehicles")) if args.vehicles else None,
+            vehicle=args.vehicle, switch_radius_m=_switch_radius(args, params, limits),
+            switch_rule=args.switch_rule, limits=limits,
+            uplink_bytes_per_s=_uplink(args), rejoin=_rejoin(args),
+            command_lead_s=args.command_lead, airframe_limits=args.airframe_limits,
+            rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
+            lambda2_period_s=args.lambda2_period,
+        )  # fmt: skip
+
+    # The law is compiled before any link is opened (a cold numba cache costs tens of
+    # seconds): an autopilot streaming to a listening link meanwhile would leave the first
+    # tick a backlog of stale telemetry to read. A mission still to come from a vehicle has a
+    # stand-in waypoint here: compiling does not depend on where the waypoints are.
+    config = config_for(waypoints if waypoints is not None else np.array([[0.0, 0.0, 100.0]]),
+                        origin_t if origin_t is not None else (0.0, 0.0, 0.0))  # fmt: skip
+    print(f"compiling the control law before any link is opened ... "
+          f"{warm_up(config):.1f} s", flush=True)  # fmt: skip
     tlog = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
@@ -336,19 +358,7 @@ def _serve(args: argparse.Namespace) -> int:
     try:
         if waypoints is None:
             waypoints, origin_t = _mission_from_vehicle(links, args.mission_from_vehicle)
-        config = ServiceConfig(
-            params=params, waypoints_m=waypoints, origin=origin_t,
-            informed=frozenset(_ids(args.informed, "informed")),
-            vehicles=tuple(_ids(args.vehicles, "vehicles")) if args.vehicles else None,
-            vehicle=args.vehicle, switch_radius_m=_switch_radius(args, params, limits),
-            switch_rule=args.switch_rule, limits=limits,
-            uplink_bytes_per_s=_uplink(args), rejoin=_rejoin(args),
-            command_lead_s=args.command_lead, airframe_limits=args.airframe_limits,
-            rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
-            lambda2_period_s=args.lambda2_period,
-        )  # fmt: skip
-        print(f"compiling the control law before any vehicle is taken ... "
-              f"{warm_up(config):.1f} s", flush=True)  # fmt: skip
+            config = config_for(waypoints, origin_t)
         clock: Callable[[], float]
         sleep: Callable[[float], None]
         if args.clock == "vehicles":

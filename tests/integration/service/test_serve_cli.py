@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -150,3 +151,53 @@ def test_serve_follows_the_vehicles_time_when_they_run_four_times_faster(tmp_pat
             if p is not None and p.poll() is None:
                 p.kill()
                 p.wait(timeout=10)
+
+
+def _udp_port_free(port: int) -> bool:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        s.bind(("127.0.0.1", port))
+        return True
+    except OSError:
+        return False
+    finally:
+        s.close()
+
+
+def test_the_law_is_compiled_before_any_link_is_opened(monkeypatch, capsys):
+    """A cold cache costs tens of seconds of compiling: were a listening link open by then, an
+    autopilot streaming to it would leave the first tick a backlog of stale telemetry. While
+    the law compiles, the port of serve's listening link is still free; once it runs, serve
+    holds it (the probe binds without SO_REUSEADDR, so it cannot share the link's port)."""
+    from swarm_guidance.cli import main
+    from swarm_guidance.service import cli as service_cli
+    from swarm_guidance.service.service import GuidanceService
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    free_while_compiling: list[bool] = []
+    held_while_serving: list[bool] = []
+    real_warm_up = service_cli.warm_up
+    real_tick = GuidanceService.tick
+
+    def warm_up(config):
+        free_while_compiling.append(_udp_port_free(port))
+        return real_warm_up(config)
+
+    def tick(self):
+        if not held_while_serving:
+            held_while_serving.append(not _udp_port_free(port))
+        return real_tick(self)
+
+    monkeypatch.setattr(service_cli, "warm_up", warm_up)
+    monkeypatch.setattr(GuidanceService, "tick", tick)
+    rc = main(["serve", "--mission", str(ROOT / "scenarios/missions/thesis-2d.plan"),
+               "--scenario", str(ROOT / "scenarios/thesis/2d-run1.toml"),
+               "--informed", "1", "--connect", f"udpin:127.0.0.1:{port}", "--duration", "0.3",
+               "--quiet"])
+    assert rc == 0
+    assert free_while_compiling == [True]
+    assert held_while_serving == [True]
+    assert "compiling the control law before any link is opened" in capsys.readouterr().out
