@@ -29,14 +29,12 @@ From DIRECT_MAX_AGENTS agents the half list is cut into CHUNKS row ranges of abo
 numbers of candidate pairs (re-balanced when the list is rebuilt), each with its own
 accumulators, added in a fixed order afterwards, so the sums are grouped the same way whether
 the chunks run one after the other or on all cores (numba ``prange``): the result does not
-depend on the number of cores. Per chunk (:func:`_rows`): the exact test of every candidate,
-eight at a time, each neighbour written at the next free slot
-(:func:`swarm_guidance.kernel_math.row_neighbours`; one at a time on CPUs without AVX-512,
-whose compress-stores LLVM scalarises: :data:`swarm_guidance.kernel_math.neighbour_test`),
-g over the buffered neighbours in one
-SIMD loop, then the sums in list order in 4-lane vectors
+depend on the number of cores. Per chunk (:func:`_rows`): d2 of every candidate, in the
+list's own slots; g over that run in one SIMD loop, NaN where d2 > r_sen^2 (the exact
+test); then the sums in list order in 4-lane vectors, the non-neighbours passed over
 (:func:`swarm_guidance.kernel_math.row_sums`: the row's own sums as two vectors, the
-neighbour's eight accumulators updated by two 4-lane adds; the same additions). The loop
+neighbour's eight accumulators updated by two 4-lane adds; the same additions). Nothing is
+compacted: writing each neighbour to the next free slot cost more than the d2 themselves. The loop
 runs in pieces of about ADAPT_CHUNK_S and measures itself, using all cores only while that is
 faster (on a machine shared with other work, starting threads at every RK4 stage can cost
 more than it gains). Small swarms run on one core: per stage the work is a few
@@ -95,7 +93,6 @@ from swarm_guidance.kernel_math import (
     _bits_to_float,
     exp_neg,
     g_over_lanes,
-    neighbour_test,
     row_sums,
 )
 from swarm_guidance.params import ControllerParams
@@ -208,24 +205,27 @@ def pack_params(params: ControllerParams) -> tuple[Array, NDArray[np.int64]]:
 @njit(cache=True, error_model="numpy")
 def _g_over(g: Array, w: int, p: Array) -> None:
     """g[k] = g(r)/r = a - b exp(-(sqrt(d2) - r0)^2 / c) in place over g[0:w] (the d2 of
-    neighbours), eight lanes at a time (:func:`swarm_guidance.kernel_math.g_over_lanes`:
-    :func:`swarm_guidance.kernel_math.exp_neg` with its Horner steps contracted to fused
-    multiply-adds, within 1 ulp still; 1/c as a reciprocal). Contraction only here: the d2
-    of the neighbour test are computed without."""
-    g_over_lanes(g, w, p[P_A], p[P_B], p[P_R0], 1.0 / p[P_C])  # type: ignore[call-arg]
+    candidates), NaN where d2 > r_sen^2 (not a neighbour), eight lanes at a time
+    (:func:`swarm_guidance.kernel_math.g_over_lanes`: :func:`swarm_guidance.kernel_math.
+    exp_neg` with its Horner steps contracted to fused multiply-adds, within 1 ulp still; 1/c
+    as a reciprocal). Contraction only here: the d2 are computed without."""
+    rs = p[P_RSEN]
+    g_over_lanes(g, w, p[P_A], p[P_B], p[P_R0], 1.0 / p[P_C], rs * rs)  # type: ignore[call-arg]
 
 
 @njit(cache=True, error_model="numpy")
-def _min_of(v: Array, w: int) -> float:
-    """The smallest of v[0:w] (>= 0, not NaN: squared distances of neighbours), inf if w = 0.
-
-    Such doubles are ordered as their bit patterns read as integers, and an integer minimum
-    compiles to SIMD code (a floating-point one does not without fast-math)."""
-    bits = v.view(np.int64)
-    m = _INF_BITS
-    for k in range(w):
-        m = min(m, bits[k])
-    return _bits_to_float(m)  # type: ignore[call-arg]
+def _candidate_d2(x: Array, start: NDArray[np.int64], items: NDArray[np.int64], i0: int,
+                  i1: int, d2: Array) -> None:  # fmt: skip
+    """d2[q] = |R_i - R_j|^2 of every candidate j = items[q] of rows i0..i1-1, in its own
+    slot, computed as the reference's neighbour test computes it (no fused multiply-add)."""
+    for i in range(i0, i1):
+        xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
+        for q in range(start[i], start[i + 1]):
+            j = np.uint64(items[q])  # unsigned: no negative-index wraparound on x[j, .]
+            dx = xi - x[j, 0]
+            dy = yi - x[j, 1]
+            dz = zi - x[j, 2]
+            d2[q] = dx * dx + dy * dy + dz * dz
 
 
 @njit(cache=True, error_model="numpy")
@@ -238,9 +238,7 @@ def _rows(
     i1: int,
     acc: Array,
     c: int,
-    bj: NDArray[np.int64],
-    bd: Array,
-    rowend: NDArray[np.int64],
+    buf: Array,
     want_min: bool,
 ) -> float:
     """Pair sums of rows i0..i1-1 of the half list (start, items) into acc[c] (zeroed
@@ -248,40 +246,27 @@ def _rows(
     sum u += u_j, degree += 1.
 
     x: (n, 8) packed state (:func:`_pack`: R, T, u, one 64-byte row per agent); each candidate
-    is put to the exact test d2 <= r_sen^2. bj, bd: scratch as long as the candidate list;
-    rowend (n,) scratch. Returns the smallest neighbour d2 if want_min, else inf.
+    is put to the exact test d2 <= r_sen^2. buf: scratch as long as the candidate list, each
+    candidate's d2 and then g in the candidate's own slot. Returns the smallest neighbour d2
+    if want_min, else inf.
 
-    The chunk is done in three passes so that the costly part compiles to long SIMD loops:
-    the neighbours found by the test are written, row after row, to bj (index) and bd (d2)
-    from the chunk's first candidate position on, eight candidates at a time
-    (:func:`swarm_guidance.kernel_math.row_neighbours`: masked gathers, compress-stores;
-    without AVX-512 the plain loop, :data:`swarm_guidance.kernel_math.neighbour_test`);
-    then g over that whole buffer, in place (:func:`_g_over`); then the sums are added in
-    list order, a row at a time (:func:`swarm_guidance.kernel_math.row_sums`).
+    Three passes over the chunk's candidates, so that the costly part compiles to a long SIMD
+    loop: their d2 (:func:`_candidate_d2`); g over that run, NaN for a candidate that is not
+    a neighbour (:func:`_g_over`); then the sums, in list order, a row at a time
+    (:func:`swarm_guidance.kernel_math.row_sums`, which passes over the NaN).
     """
     n = x.shape[0]
     for i in range(n):
         for m in range(_ACC):
             acc[c, i, m] = 0.0
-    rs = p[P_RSEN]
-    rs2 = rs * rs
-    # The chunk's slots start at its first candidate's position in the list; views from 0
-    # there, so that no index can be negative (numba then adds no wraparound check). A
-    # candidate's slot is never past its own position, so the writes stay in the chunk's part.
-    first = start[i0]
-    js = bj[first:]
-    g = bd[first:]
-    w = 0
+    # The chunk's slots as a view from its first candidate on, so that the g pass is one run.
+    first, last = start[i0], start[i1]
+    _candidate_d2(x, start, items, i0, i1, buf)
+    g = buf[first:]
+    md = _min_neighbour_d2(g[: last - first], p[P_RSEN] * p[P_RSEN]) if want_min else np.inf
+    _g_over(g, last - first, p)
     for i in range(i0, i1):
-        w = neighbour_test(x, items, js, g, i, start[i], start[i + 1], w, rs2)  # type: ignore[call-arg]
-        rowend[i] = w
-    md = _min_of(g, w) if want_min else np.inf
-    _g_over(g, w, p)
-    k0 = 0
-    for i in range(i0, i1):
-        k1 = rowend[i]
-        row_sums(x, g, js, acc, c, i, k0, k1)  # type: ignore[call-arg]
-        k0 = k1
+        row_sums(x, buf, items, acc, c, i, start[i], start[i + 1])  # type: ignore[call-arg]
     return md
 
 
@@ -305,16 +290,13 @@ def _rows_parallel(
     bounds: NDArray[np.int64],
     acc: Array,
     mind: Array,
-    bj: NDArray[np.int64],
-    bd: Array,
-    rowend: NDArray[np.int64],
+    buf: Array,
     want_min: bool,
 ) -> float:
     """Pair sums on all cores: chunk c = rows bounds[c]..bounds[c+1]-1 into acc[c]."""
     nchunk = bounds.shape[0] - 1
     for c in prange(nchunk):
-        mind[c] = _rows(x, p, start, items, bounds[c], bounds[c + 1], acc, c, bj, bd, rowend,
-                        want_min)  # fmt: skip
+        mind[c] = _rows(x, p, start, items, bounds[c], bounds[c + 1], acc, c, buf, want_min)
     return mind.min()
 
 
@@ -456,7 +438,9 @@ def _direct_sums(s: Array, n: int, G: Array, acc: Array) -> None:
 
 @njit(cache=True, error_model="numpy")
 def _min_neighbour_d2(d2: Array, rs2: float) -> float:
-    """The smallest d2 <= rs2 in d2 (inf if none), as an integer minimum (:func:`_min_of`)."""
+    """The smallest d2 <= rs2 in d2 (inf if none). Squared distances (>= 0, not NaN) are
+    ordered as their bit patterns read as integers, and an integer minimum compiles to SIMD
+    code (a floating-point one does not without fast-math)."""
     bits = d2.view(np.int64)
     m = _INF_BITS
     for k in range(d2.shape[0]):
@@ -872,11 +856,8 @@ def _run(
     acc = np.zeros((nchunk, n, _ACC))
     mind = np.zeros(nchunk)
     # Scratch for the pair passes, as long as the candidate list (grown with it).
-    rowend = np.zeros(n, dtype=np.int64)
     xp = np.zeros((n, 8))
-    m_all = 0 if direct else items.shape[0]
-    bj = np.zeros(m_all, dtype=np.int64)
-    bd = np.zeros(m_all)
+    buf = np.zeros(0 if direct else items.shape[0])
     # Scratch of the small-swarm passes (all pairs, no scatter).
     ds, dd2, dgb, dG = _direct_scratch(n if direct else 0)
     # Chunks of about equal numbers of candidate pairs of the half list, re-balanced at each
@@ -910,22 +891,20 @@ def _run(
                 start, items = half_list(Rb, p[P_RSEN] + skin)
                 istate[2] += 1
                 bounds = _balance(start, nchunk)
-                if items.shape[0] > bj.shape[0]:
-                    bj = np.zeros(items.shape[0] + items.shape[0] // 4, dtype=np.int64)
-                    bd = np.zeros(bj.shape[0])
+                if items.shape[0] > buf.shape[0]:
+                    buf = np.zeros(items.shape[0] + items.shape[0] // 4)
                 built = True
             if direct:
                 md = _direct(src, p, ds, dd2, dgb, dG, acc, s == 0)
             elif parallel:
                 _pack(src, xp)
-                md = _rows_parallel(xp, p, start, items, bounds, acc, mind, bj, bd, rowend,
-                                    s == 0)  # fmt: skip
+                md = _rows_parallel(xp, p, start, items, bounds, acc, mind, buf, s == 0)
             else:
                 _pack(src, xp)
                 md = np.inf
                 for c in range(nchunk):
                     md = min(md, _rows(xp, p, start, items, bounds[c], bounds[c + 1], acc, c,
-                                       bj, bd, rowend, s == 0))  # fmt: skip
+                                       buf, s == 0))  # fmt: skip
             if par_agents:
                 _agents_parallel(src, acc, target, informed, p, idx, gains, ctrl, terms, deg)
             else:

@@ -25,10 +25,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-from llvmlite import binding, ir
+from llvmlite import ir
 from numba import njit, types
-from numba.core import cgutils, config
+from numba.core import cgutils
 from numba.extending import intrinsic
 
 LOG2E = 1.4426950408889634
@@ -128,19 +127,22 @@ def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, 
              k1: Any) -> Any:  # fmt: skip
     """The pair sums of one row of the half-list pass, in 4-lane vectors.
 
-    For the neighbours j = js[k], k0 <= k < k1, of agent i with g(r)/r = g[k]: with
-    w = g[k] (R_i - R_j), F_i += w, S_i += T_j, sum u_i += u_j, each from 0 over the row and
-    then added to acc[c, i] (degree += k1 - k0), and acc[c, j] += (-w, T_i, u_i, 1). x: (n, 8)
-    C-contiguous packed state (R, T, u, 0 per row); g (m,) float64, js (m,) int64; acc
-    (n_chunks, n, 8) C-contiguous. No bounds check: indices must be in range.
+    For the candidates j = js[k], k0 <= k < k1, of agent i with g(r)/r = g[k], NaN for a
+    candidate that is not a neighbour (:func:`g_over_lanes`), which is passed over: for each
+    neighbour, with w = g[k] (R_i - R_j), F_i += w, S_i += T_j, sum u_i += u_j, each from 0
+    over the row and then added to acc[c, i] (degree += the row's neighbours), and acc[c, j]
+    += (-w, T_i, u_i, 1). x: (n, 8) C-contiguous packed state (R, T, u, 0 per row); g (m,)
+    float64, js (m,) int64; acc (n_chunks, n, 8) C-contiguous. No bounds check: indices
+    must be in range.
 
     The same IEEE operations, on the same operands and in the same order, as the scalar loop
     they replace (each lane of a vector add is the scalar add): the row's own sums are kept
     as two vectors (F, S_x) and (S_y, S_z, sum u, -), the neighbour's two scatter vectors are
     (-w, T_ix) (one blend) and (T_iy, T_iz, u_i, 1) (the same for the whole row), so that no
     vector is put together from scalars at each pair. No fused multiply-add (no fast-math
-    flag): the products and sums round as the scalar code's. Only the sign and payload of a
-    NaN may differ (LLVM does not keep them).
+    flag): the products and sums round as the scalar code's. A candidate that is not a
+    neighbour is a branch around the pair's work (the non-neighbours of a Verlet list are a
+    tenth of it; the branch costs less than selects on every pair).
     """
     for a, nd in ((x, 2), (acc, 3)):
         if not (isinstance(a, types.Array) and a.ndim == nd and a.dtype == types.float64
@@ -191,13 +193,19 @@ def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, 
         k = builder.phi(cgutils.intp_t)
         F = builder.phi(vty)
         S = builder.phi(vty)
+        cnt = builder.phi(cgutils.intp_t)
         k.add_incoming(k0_, entry)
         F.add_incoming(vzero, entry)
         S.add_incoming(vzero, entry)
+        cnt.add_incoming(ir.Constant(cgutils.intp_t, 0), entry)
         builder.cbranch(builder.icmp_signed("<", k, k1_), body_bb, end_bb)
         builder.position_at_end(body_bb)
-        j = context.cast(builder, builder.load(ptr(js_a, tjs, [k])), tjs.dtype, types.intp)
         go = builder.load(ptr(g_a, tg, [k]))
+        pair_bb = builder.append_basic_block("rowsums.pair")
+        next_bb = builder.append_basic_block("rowsums.next")
+        builder.cbranch(builder.fcmp_ordered("ord", go, go), pair_bb, next_bb)  # a neighbour
+        builder.position_at_end(pair_bb)
+        j = context.cast(builder, builder.load(ptr(js_a, tjs, [k])), tjs.dtype, types.intp)
         pj = ptr(x_a, tx, [j, zero_i])
         aj = builder.load(vptr(pj, 0), align=8)  # (x_j, y_j, z_j, T_jx)
         bj = builder.load(vptr(pj, 4), align=8)  # (T_jy, T_jz, u_j, 0)
@@ -210,14 +218,21 @@ def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, 
         p0, p1 = vptr(pa, 0), vptr(pa, 4)
         builder.store(builder.fadd(builder.load(p0, align=8), sc1), p0, align=8)
         builder.store(builder.fadd(builder.load(p1, align=8), sc2), p1, align=8)
-        latch = builder.block
-        k.add_incoming(builder.add(k, ir.Constant(cgutils.intp_t, 1)), latch)
-        F.add_incoming(F2, latch)
-        S.add_incoming(S2, latch)
+        cnt2 = builder.add(cnt, ir.Constant(cgutils.intp_t, 1))
+        builder.branch(next_bb)
+        builder.position_at_end(next_bb)
+        Fn, Sn = builder.phi(vty), builder.phi(vty)
+        cn = builder.phi(cgutils.intp_t)
+        for phi, passed, added in ((Fn, F, F2), (Sn, S, S2), (cn, cnt, cnt2)):
+            phi.add_incoming(passed, body_bb)
+            phi.add_incoming(added, pair_bb)
+        k.add_incoming(builder.add(k, ir.Constant(cgutils.intp_t, 1)), next_bb)
+        F.add_incoming(Fn, next_bb)
+        S.add_incoming(Sn, next_bb)
+        cnt.add_incoming(cn, next_bb)
         builder.branch(cond_bb)
         builder.position_at_end(end_bb)
-        cnt = builder.sitofp(builder.sub(k1_, k0_), dbl)
-        S3 = builder.insert_element(S, cnt, ir.Constant(i32, 3))
+        S3 = builder.insert_element(S, builder.sitofp(cnt, dbl), ir.Constant(i32, 3))
         pa = ptr(acc_a, tacc, [c_, i_, zero_i])
         p0, p1 = vptr(pa, 0), vptr(pa, 4)
         builder.store(builder.fadd(builder.load(p0, align=8), F), p0, align=8)
@@ -227,168 +242,17 @@ def row_sums(typingctx: Any, x: Any, g: Any, js: Any, acc: Any, c: Any, i: Any, 
     return types.void(x, g, js, acc, c, i, k0, k1), codegen
 
 
-#: Lanes of :func:`row_neighbours` (AVX-512's width for doubles; on narrower hardware LLVM
-#: splits the vectors, and scalarises the masked gathers and compress-stores, with the same
-#: results).
+#: Lanes of :func:`g_over_lanes` (AVX-512's width for doubles; on narrower hardware LLVM
+#: splits the vectors, with the same results).
 _LANES = 8
 
 
 @intrinsic
-def row_neighbours(typingctx: Any, x: Any, items: Any, js: Any, g: Any, i: Any, q0: Any,
-                   q1: Any, w: Any, rs2: Any) -> Any:  # fmt: skip
-    """The exact neighbour test of one row of the half-list pass, 8 candidates at a time.
-
-    For the candidates j = items[q], q0 <= q < q1, of agent i: d2 = dx*dx + dy*dy + dz*dz
-    with (dx, dy, dz) = R_i - R_j, as the scalar test computes it; each candidate with
-    d2 <= rs2 (a neighbour) is written, in list order, at the next free slot from w: js[w] =
-    j, g[w] = d2. Returns the next free slot. x: (n, 8) C-contiguous packed state (R first);
-    items, js (int64) and g (float64): contiguous 1-D. No bounds check: the caller's indices
-    must be in range and js, g have room for q1 - q0 more from w.
-
-    A masked load of the candidates' indices, masked gathers of their x, y, z, the d2 of the
-    eight lanes (the same operations as the scalar code, no fused multiply-add), the
-    neighbour mask, and two compress-stores of the neighbours' j and d2 at the free slot
-    (the scalar pass wrote every candidate there and only a neighbour advanced it; the slots
-    that end up in use hold the same values).
-    """
-    if not (isinstance(x, types.Array) and x.ndim == 2 and x.dtype == types.float64
-            and x.layout == "C"):  # fmt: skip
-        return None
-    for a, dt in ((items, types.int64), (js, types.int64), (g, types.float64)):
-        if not (isinstance(a, types.Array) and a.ndim == 1 and a.dtype == dt):
-            return None
-    if not all(isinstance(t, types.Integer) for t in (i, q0, q1, w)):
-        return None
-    if not isinstance(rs2, types.Float):
-        return None
-
-    def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
-        tx, titems, tjs, tg = signature.args[0:4]
-        x_a = context.make_array(tx)(context, builder, args[0])
-        it_a = context.make_array(titems)(context, builder, args[1])
-        js_a = context.make_array(tjs)(context, builder, args[2])
-        g_a = context.make_array(tg)(context, builder, args[3])
-        ints = zip(args[4:8], signature.args[4:8], strict=True)
-        i_, q0_, q1_, w_ = (context.cast(builder, v, t, types.intp) for v, t in ints)
-        rs2_ = context.cast(builder, args[8], signature.args[8], types.float64)
-        i64, i32, dbl = ir.IntType(64), ir.IntType(32), ir.DoubleType()
-        vd, vi = ir.VectorType(dbl, _LANES), ir.VectorType(i64, _LANES)
-        vm = ir.VectorType(ir.IntType(1), _LANES)
-        vp = ir.VectorType(ir.PointerType(dbl), _LANES)
-        mod = builder.module
-
-        def ptr(ary: Any, aty: Any, inds: list[Any]) -> Any:
-            return _item_ptr(context, builder, ary, aty, inds)
-
-        def splat(v: Any, vty: Any) -> Any:
-            return _splat(builder, v, vty, _LANES)
-
-        def fn(name: str, ret: Any, argtys: list[Any]) -> Any:
-            return cgutils.get_or_insert_function(mod, ir.FunctionType(ret, argtys), name)
-
-        n8 = f"v{_LANES}"
-        gather = fn(f"llvm.masked.gather.{n8}f64.{n8}p0", vd, [vp, i32, vm, vd])
-        mload = fn(f"llvm.masked.load.{n8}i64.p0", vi, [vi.as_pointer(), i32, vm, vi])
-        cstore_d = fn(f"llvm.masked.compressstore.{n8}f64", ir.VoidType(),
-                      [vd, dbl.as_pointer(), vm])  # fmt: skip
-        cstore_i = fn(f"llvm.masked.compressstore.{n8}i64", ir.VoidType(),
-                      [vi, i64.as_pointer(), vm])  # fmt: skip
-        mtype = ir.IntType(_LANES)
-        ctpop = fn(f"llvm.ctpop.i{_LANES}", mtype, [mtype])
-        zero = ir.Constant(cgutils.intp_t, 0)
-        pi = ptr(x_a, tx, [i_, zero])
-        ri = [builder.load(builder.gep(pi, [ir.Constant(i64, m)]) if m else pi)
-              for m in range(3)]  # fmt: skip
-        vri = [splat(v, vd) for v in ri]
-        vrs2 = splat(rs2_, vd)
-        vbase = splat(builder.ptrtoint(ptr(x_a, tx, [zero, zero]), i64), vi)
-        vstride = splat(cgutils.unpack_tuple(builder, x_a.strides)[0], vi)
-        lanes = ir.Constant(vi, list(range(_LANES)))
-        align = ir.Constant(i32, 8)
-
-        entry = builder.block
-        cond_bb = builder.append_basic_block("rowneighbours.cond")
-        body_bb = builder.append_basic_block("rowneighbours.body")
-        end_bb = builder.append_basic_block("rowneighbours.end")
-        builder.branch(cond_bb)
-        builder.position_at_end(cond_bb)
-        q = builder.phi(i64)
-        wp = builder.phi(i64)
-        q.add_incoming(q0_, entry)
-        wp.add_incoming(w_, entry)
-        builder.cbranch(builder.icmp_signed("<", q, q1_), body_bb, end_bb)
-        builder.position_at_end(body_bb)
-        live = builder.icmp_signed("<", lanes, splat(builder.sub(q1_, q), vi))
-        pit = builder.bitcast(ptr(it_a, titems, [q]), vi.as_pointer())
-        idx = builder.call(mload, [pit, align, live, ir.Constant(vi, [0] * _LANES)])
-        addr = builder.add(vbase, builder.mul(idx, vstride))
-        d = []
-        for m in range(3):
-            am = builder.add(addr, ir.Constant(vi, [8 * m] * _LANES)) if m else addr
-            col = builder.call(gather, [builder.inttoptr(am, vp), align, live,
-                                        ir.Constant(vd, [0.0] * _LANES)])  # fmt: skip
-            d.append(builder.fsub(vri[m], col))
-        d2 = builder.fadd(builder.fadd(builder.fmul(d[0], d[0]), builder.fmul(d[1], d[1])),
-                          builder.fmul(d[2], d[2]))  # fmt: skip
-        nb = builder.and_(live, builder.fcmp_ordered("<=", d2, vrs2))
-        builder.call(cstore_i, [idx, ptr(js_a, tjs, [wp]), nb])
-        builder.call(cstore_d, [d2, ptr(g_a, tg, [wp]), nb])
-        cnt = builder.zext(builder.call(ctpop, [builder.bitcast(nb, mtype)]), i64)
-        latch = builder.block
-        q.add_incoming(builder.add(q, ir.Constant(i64, _LANES)), latch)
-        wp.add_incoming(builder.add(wp, cnt), latch)
-        builder.branch(cond_bb)
-        builder.position_at_end(end_bb)
-        return wp
-
-    return types.int64(x, items, js, g, i, q0, q1, w, rs2), codegen
-
-
-@njit(inline="always", error_model="numpy")
-def row_neighbours_scalar(x: Any, items: Any, js: Any, g: Any, i: int, q0: int, q1: int,
-                          w: int, rs2: float) -> int:  # fmt: skip
-    """:func:`row_neighbours` one candidate at a time, the same slots and values bit for bit:
-    each candidate is written at the free slot and only a neighbour advances it (no branch).
-    The form for CPUs without AVX-512, where LLVM turns the compress-stores into a branch
-    per lane (:data:`neighbour_test`)."""
-    xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
-    for q in range(q0, q1):
-        j = np.uint64(items[q])  # unsigned: no negative-index wraparound on x[j, .]
-        dx = xi - x[j, 0]
-        dy = yi - x[j, 1]
-        dz = zi - x[j, 2]
-        d2 = dx * dx + dy * dy + dz * dz
-        js[w] = j
-        g[w] = d2
-        w += 1 if d2 <= rs2 else 0
-    return w
-
-
-def compress_store_native() -> bool:
-    """Whether the CPU numba compiles for stores a masked vector compressed in one
-    instruction (AVX-512's vcompresspd / vpcompressq): numba's NUMBA_CPU_FEATURES if set,
-    else the host's features (as numba itself takes them)."""
-    features = getattr(config, "CPU_FEATURES", None)
-    if features is None:
-        features = binding.get_host_cpu_features().flatten()
-    return "+avx512f" in str(features).split(",")
-
-
-#: The exact neighbour test of the kernel's pair pass on this CPU. With AVX-512,
-#: :func:`row_neighbours` (eight candidates at a time). Without, LLVM has no compress-store
-#: and scalarises it, and the masked gathers, a branch per lane (on Zen 3 the intrinsic
-#: compiles to some 100 conditional jumps and no vector gather or compress), and the plain
-#: loop is faster: on a 2-core AMD EPYC
-#: (Zen 3, AVX2) the test of 19 729 candidates of 1 000 agents took 56-118 us by
-#: :func:`row_neighbours_scalar` against 156-396 us by :func:`row_neighbours`, alternated.
-#: Both give the same slots and values bit for bit (tests/unit/kernel/test_kernel_math.py).
-neighbour_test = row_neighbours if compress_store_native() else row_neighbours_scalar
-
-
-@intrinsic
-def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c: Any) -> Any:
-    """g[k] = a - b exp_neg((sqrt(g[k]) - r0)^2 inv_c) in place over g[0:w], eight lanes at
-    a time (the tail under a mask): the kernel's g(r)/r over the buffered d2 of neighbours.
+def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c: Any,
+                 rs2: Any) -> Any:  # fmt: skip
+    """g[k] = a - b exp_neg((sqrt(g[k]) - r0)^2 inv_c) if g[k] <= rs2, else NaN, in place
+    over g[0:w], eight lanes at a time (the tail under a mask): the kernel's g(r)/r over the
+    d2 of a run of candidate pairs, NaN marking those that are not neighbours (d2 > r_sen^2).
 
     The same operations as :func:`exp_neg` compiled with contraction (``fastmath=
     {"contract"}``), where LLVM fuses every product that feeds a sum: the reduction
@@ -403,15 +267,15 @@ def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c:
         return None
     if not isinstance(w, types.Integer):
         return None
-    if not all(isinstance(t, types.Float) for t in (a, b, r0, inv_c)):
+    if not all(isinstance(t, types.Float) for t in (a, b, r0, inv_c, rs2)):
         return None
 
     def codegen(context: Any, builder: Any, signature: Any, args: Any) -> Any:
         tg = signature.args[0]
         g_a = context.make_array(tg)(context, builder, args[0])
         w_ = context.cast(builder, args[1], signature.args[1], types.intp)
-        floats = zip(args[2:6], signature.args[2:6], strict=True)
-        a_, b_, r0_, ic_ = (context.cast(builder, v, t, types.float64) for v, t in floats)
+        floats = zip(args[2:7], signature.args[2:7], strict=True)
+        a_, b_, r0_, ic_, rs2_ = (context.cast(builder, v, t, types.float64) for v, t in floats)
         i64, i32, dbl = ir.IntType(64), ir.IntType(32), ir.DoubleType()
         vd, vi = ir.VectorType(dbl, _LANES), ir.VectorType(i64, _LANES)
         vm = ir.VectorType(ir.IntType(1), _LANES)
@@ -468,11 +332,13 @@ def g_over_lanes(typingctx: Any, g: Any, w: Any, a: Any, b: Any, r0: Any, inv_c:
         bits = builder.shl(builder.add(ki, ir.Constant(vi, [1023] * _LANES)),
                            ir.Constant(vi, [52] * _LANES))  # fmt: skip
         ex = builder.select(big, c(0.0), builder.fmul(poly, builder.bitcast(bits, vd)))
-        builder.call(mstore, [fmadd(nbv, ex, av), vp, align, live])
+        near = builder.fcmp_ordered("<=", d2, splat(rs2_, vd))  # a neighbour (NaN: not)
+        gv = builder.select(near, fmadd(nbv, ex, av), c(math.nan))
+        builder.call(mstore, [gv, vp, align, live])
         latch = builder.block
         k.add_incoming(builder.add(k, ir.Constant(i64, _LANES)), latch)
         builder.branch(cond_bb)
         builder.position_at_end(end_bb)
         return context.get_dummy_value()
 
-    return types.void(g, w, a, b, r0, inv_c), codegen
+    return types.void(g, w, a, b, r0, inv_c, rs2), codegen

@@ -330,14 +330,15 @@ def test_small_swarm_diagnostics_beside_the_loop_equal_those_after_it():
 
 
 def test_smallest_neighbour_distance_by_integer_minimum():
-    """kernel._min_of (the pair pass's smallest d2) compares bit patterns as integers: the
-    float minimum for squared distances (zero included), inf for an empty buffer."""
+    """kernel._min_neighbour_d2 (the pair passes' smallest neighbour d2) compares bit
+    patterns as integers: the float minimum of the squared distances within the radius (zero
+    and the smallest subnormal included), inf for an empty buffer or none within."""
     rng = np.random.default_rng(8)
     v = rng.uniform(0.0, 3600.0, 1000)
     v[[17, 400]] = [0.0, 5e-324]
-    assert kernel._min_of(v, 0) == np.inf
+    assert kernel._min_neighbour_d2(v[:0], 1e9) == np.inf
     for w in (1, 3, 17, 18, 401, 1000):
-        assert kernel._min_of(v, w) == float(v[:w].min())
+        assert kernel._min_neighbour_d2(v[:w], 1e9) == float(v[:w].min())
     d2 = rng.uniform(0.0, 5000.0, 990)
     d2[::9] = np.nan
     for rs2 in (0.0, 100.0, 3600.0, 1e9):

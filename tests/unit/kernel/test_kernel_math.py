@@ -16,8 +16,6 @@ from swarm_guidance.kernel_math import (
     add4,
     exp_neg,
     g_over_lanes,
-    row_neighbours,
-    row_neighbours_scalar,
     row_sums,
 )
 
@@ -128,7 +126,8 @@ def test_add4_is_the_scalar_addition_lane_by_lane():
 @njit(cache=False, error_model="numpy")
 def _row_sums_both(x, g, js, acc, c, rows, ends, vector):
     """The sums pass of the kernel's _rows over the given rows, by row_sums or by the scalar
-    loop it replaces (the one before it, operation for operation)."""
+    loop it replaces (the one before it, operation for operation), which passes over a
+    candidate whose g is NaN (not a neighbour) and counts the others."""
     k0 = 0
     for r in range(rows.shape[0]):
         i = rows[r]
@@ -139,9 +138,13 @@ def _row_sums_both(x, g, js, acc, c, rows, ends, vector):
             xi, yi, zi = x[i, 0], x[i, 1], x[i, 2]
             txi, tyi, tzi, ui = x[i, 3], x[i, 4], x[i, 5], x[i, 6]
             fx = fy = fz = sx = sy = sz = su = 0.0
+            deg = 0
             for k in range(k0, k1):
-                j = np.uint64(js[k])
                 go = g[k]
+                if go != go:
+                    continue
+                deg += 1
+                j = np.uint64(js[k])
                 wx = go * (xi - x[j, 0])
                 wy = go * (yi - x[j, 1])
                 wz = go * (zi - x[j, 2])
@@ -161,7 +164,7 @@ def _row_sums_both(x, g, js, acc, c, rows, ends, vector):
             acc[c, i, 4] += sy
             acc[c, i, 5] += sz
             acc[c, i, 6] += su
-            acc[c, i, 7] += k1 - k0
+            acc[c, i, 7] += deg
         k0 = k1
 
 
@@ -169,10 +172,11 @@ def _row_sums_both(x, g, js, acc, c, rows, ends, vector):
 @given(st.integers(2, 60), st.integers(0, 2**32 - 1), st.booleans())
 def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
     """row_sums gives the accumulators of the scalar loop it replaced, bit for bit: rows of
-    random half lists (each neighbour j > i, rows in order, some empty), values of every
-    magnitude, and signed zeros, infinities and NaN where asked; other planes untouched.
-    NaN stays NaN in the same places (its sign and payload may differ: LLVM does not keep
-    them, e.g. it may swap the operands of an addition)."""
+    random half lists of candidates (each j > i, rows in order, some empty), a random share
+    of them not neighbours (g NaN: passed over, not counted), values of every magnitude, and
+    signed zeros, infinities and NaN in the state where asked; other planes untouched. NaN
+    stays NaN in the same places (its sign and payload may differ: LLVM does not keep them,
+    e.g. it may swap the operands of an addition)."""
     rng = np.random.default_rng(seed)
     x = rng.normal(0.0, 1.0, (n, 8)) * 10.0 ** rng.integers(-5, 6, (n, 8))
     x[:, 7] = 0.0
@@ -183,11 +187,11 @@ def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
         js.extend(nb.tolist())
         ends.append(len(js))
     g = rng.normal(0.0, 1.0, len(js)) * 10.0 ** rng.integers(-8, 3, len(js))
+    g[rng.random(len(js)) < rng.random() * 0.5] = np.nan  # not neighbours
     if specials and len(js) > 3:
         x[rng.integers(0, n, 3), rng.integers(0, 7, 3)] = -0.0
         g[rng.integers(0, len(js), 2)] = -0.0
         x[rng.integers(0, n), rng.integers(0, 7)] = np.inf
-        g[rng.integers(0, len(js))] = np.nan
     js_a = np.array(js, dtype=np.int64)
     start = rng.normal(0.0, 1.0, (3, n, 8))
     start[1, rng.integers(0, n)] = -0.0
@@ -201,81 +205,41 @@ def test_row_sums_is_the_scalar_pass_bit_for_bit(n, seed, specials):
     assert np.array_equal(got[[0, 2]].view(np.int64), start[[0, 2]].view(np.int64))
 
 
-@njit(cache=False, error_model="numpy")
-def _row_neighbours_both(x, start, items, bj, bd, rowend, rs2, vector):
-    """The test pass of the kernel's _rows over all rows, by row_neighbours or by the scalar
-    loop it replaced (row_neighbours_scalar, which the kernel takes without AVX-512);
-    returns the slots used."""
-    w = 0
-    for i in range(start.shape[0] - 1):
-        if vector:
-            w = row_neighbours(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
-        else:
-            w = row_neighbours_scalar(x, items, bj, bd, i, start[i], start[i + 1], w, rs2)
-        rowend[i] = w
-    return w
-
-
-@settings(max_examples=200, deadline=None)
-@given(st.integers(1, 70), st.integers(0, 2**32 - 1), st.sampled_from([1.0, 2.0, 3.0, 5.0]))
-def test_row_neighbours_is_the_scalar_test_bit_for_bit(n, seed, r):
-    """row_neighbours keeps the neighbours the scalar test keeps, in the same slots with the
-    same d2, bit for bit: candidate rows of every length (tails of 0-7 lanes included) on a
-    coarse grid, so that many pairs lie exactly at the radius."""
-    rng = np.random.default_rng(seed)
-    x = np.zeros((n, 8))
-    x[:, 0:3] = rng.integers(-4, 5, (n, 3)) * 1.0
-    x[:, 3:7] = rng.normal(0.0, 1.0, (n, 4))
-    start = np.zeros(n + 1, dtype=np.int64)
-    items = []
-    for i in range(n):
-        cand = np.flatnonzero(rng.random(n - 1 - i) < rng.random()) + i + 1
-        items.extend(cand.tolist())
-        start[i + 1] = len(items)
-    items_a = np.array(items, dtype=np.int64)
-    out = []
-    for vector in (False, True):
-        bj = np.full(items_a.size, -1, dtype=np.int64)
-        bd = np.full(items_a.size, np.nan)
-        rowend = np.zeros(n, dtype=np.int64)
-        w = _row_neighbours_both(x, start, items_a, bj, bd, rowend, r * r, vector)
-        out.append((w, rowend, bj[:w], bd[:w]))
-    (w0, e0, j0, d0), (w1, e1, j1, d1) = out
-    assert w0 == w1
-    assert np.array_equal(e0, e1)
-    assert np.array_equal(j0, j1)
-    assert np.array_equal(d0.view(np.int64), d1.view(np.int64))
-
-
-
 @njit(cache=False, error_model="numpy", fastmath={"contract"})
-def _g_scalar_contracted(g, w, a, b, r0, inv_c):
-    """The kernel's g loop before g_over_lanes: exp_neg contracted by LLVM, 4 lanes."""
+def _g_scalar_contracted(g, w, a, b, r0, inv_c, rs2):
+    """The kernel's g loop before g_over_lanes: exp_neg contracted by LLVM, 4 lanes; NaN
+    for d2 beyond rs2 (not a neighbour)."""
     for k in range(w):
-        t = math.sqrt(g[k]) - r0
-        g[k] = a - b * exp_neg((t * t) * inv_c)
+        d2 = g[k]
+        t = math.sqrt(d2) - r0
+        gk = a - b * exp_neg((t * t) * inv_c)
+        g[k] = gk if d2 <= rs2 else np.nan
 
 
 @njit(cache=False, error_model="numpy")
-def _g_lanes(g, w, a, b, r0, inv_c):
-    g_over_lanes(g, w, a, b, r0, inv_c)
+def _g_lanes(g, w, a, b, r0, inv_c, rs2):
+    g_over_lanes(g, w, a, b, r0, inv_c, rs2)
 
 
 @settings(max_examples=100, deadline=None)
 @given(st.integers(0, 2**32 - 1), st.integers(0, 300))
 def test_g_over_lanes_is_the_contracted_scalar_loop_bit_for_bit(seed, w):
     """g_over_lanes gives the values of the scalar loop compiled with contraction, bit for
-    bit, for d2 from 0 to far beyond r_sen^2, any gains, and every tail length; past w the
-    buffer is untouched."""
+    bit, for d2 from 0 to far beyond r_sen^2 (NaN beyond it, and at exactly r_sen^2 a
+    neighbour), any gains, and every tail length; past w the buffer is untouched."""
     rng = np.random.default_rng(seed)
     d2 = rng.uniform(0.0, 4000.0, w + 9) * 10.0 ** rng.integers(-6, 4, w + 9)
     d2[rng.integers(0, w + 9, 3)] = 0.0
     a, b = rng.uniform(0.1, 5.0), rng.uniform(1.0, 200.0)
     r0, inv_c = rng.uniform(0.0, 30.0), 1.0 / rng.uniform(0.5, 200.0)
+    rs2 = float(rng.choice([np.inf, np.median(d2), d2[0]]))  # d2[0]: one exactly at r_sen
     want, got = d2.copy(), d2.copy()
-    _g_scalar_contracted(want, w, a, b, r0, inv_c)
-    _g_lanes(got, w, a, b, r0, inv_c)
-    assert np.array_equal(want.view(np.int64), got.view(np.int64))
+    _g_scalar_contracted(want, w, a, b, r0, inv_c, rs2)
+    _g_lanes(got, w, a, b, r0, inv_c, rs2)
+    nan = np.isnan(want)
+    assert np.array_equal(nan, np.isnan(got))
+    assert np.array_equal(nan[:w], d2[:w] > rs2)
+    assert np.array_equal(want[~nan].view(np.int64), got[~nan].view(np.int64))
     assert np.array_equal(got[w:].view(np.int64), d2[w:].view(np.int64))
 
 
@@ -283,6 +247,9 @@ def test_g_over_lanes_on_a_million_values():
     rng = np.random.default_rng(11)
     d2 = np.concatenate([rng.uniform(0.0, 3600.0, 1_000_000), [0.0, 5e-324, 1e-300, 1e300]])
     want, got = d2.copy(), d2.copy()
-    _g_scalar_contracted(want, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0)
-    _g_lanes(got, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0)
-    assert np.array_equal(want.view(np.int64), got.view(np.int64))
+    _g_scalar_contracted(want, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0, 1800.0)
+    _g_lanes(got, d2.size, 2.0, 38.0, 1.5, 1.0 / 40.0, 1800.0)
+    nan = np.isnan(want)
+    assert np.array_equal(nan, d2 > 1800.0)
+    assert np.array_equal(nan, np.isnan(got))
+    assert np.array_equal(want[~nan].view(np.int64), got[~nan].view(np.int64))
