@@ -76,7 +76,7 @@ import math
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Literal
+from typing import Any, Literal
 
 import numba
 import numpy as np
@@ -159,6 +159,16 @@ def check_supported(params: ControllerParams) -> None:
             "the compiled kernel implements the thesis law only: these parameters switch on "
             "the extensions of docs/design/law.md §10; use the reference simulator"
         )
+
+
+def _compiled_arg(a: Any, dtype: Any) -> NDArray[Any]:
+    """``a`` as a C-contiguous, writable array of ``dtype``: the type the compiled functions
+    are compiled for (a copy only if ``a`` is not one already). numba types a read-only
+    array apart, so a read-only input (a mission's waypoints are) would compile every
+    function it reaches once more: seconds to tens of seconds with a cold cache, in the
+    first tick that meets it (seen in the service against ArduPlane SITL: a 2-3 s stall)."""
+    out = np.ascontiguousarray(a, dtype=dtype)
+    return out if out.flags.writeable else out.copy()
 
 
 def check_problem(problem: Problem) -> None:
@@ -1018,8 +1028,8 @@ class _DiagnosticsBeside:
         gn, ag = params.gains, params.agent
         self.p, _ = pack_params(params)
         self.c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
-        self.wps = np.ascontiguousarray(problem.waypoints_m, dtype=np.float64)
-        self.informed = np.ascontiguousarray(problem.informed, dtype=np.bool_)
+        self.wps = _compiled_arg(problem.waypoints_m, np.float64)
+        self.informed = _compiled_arg(problem.informed, np.bool_)
         self.want = bool(want_lambda2)
         self.R, self.T, self.u = R, T, u  # the logs, rows final once logged
         n_log = u.shape[0]
@@ -1098,13 +1108,13 @@ def simulate_fast(
     check_problem(problem)
     ob = problem.obstacles
     if ob is not None and ob.count > 0:
-        obs0, obsv, orad, ogain = (np.ascontiguousarray(a, dtype=np.float64) for a in (
+        obs0, obsv, orad, ogain = (_compiled_arg(a, np.float64) for a in (
             ob.position_m, ob.velocity_mps, ob.radius_m, ob.gain))  # fmt: skip
     else:
         obs0, obsv = np.zeros((0, 3)), np.zeros((0, 3))
         orad, ogain = np.zeros(0), np.zeros(0)
-    wps = np.ascontiguousarray(problem.waypoints_m, dtype=np.float64)
-    informed = np.ascontiguousarray(problem.informed, dtype=np.bool_)
+    wps = _compiled_arg(problem.waypoints_m, np.float64)
+    informed = _compiled_arg(problem.informed, np.bool_)
     threads = numba.get_num_threads() if threads is None else max(1, int(threads))
     direct = n <= DIRECT_MAX_AGENTS
     nchunk = 1 if direct else CHUNKS
@@ -1477,14 +1487,10 @@ def kernel_energy(
     gn, ag = params.gains, params.agent
     c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
     out = np.zeros(4)
-    _energy_pairs(
-        np.ascontiguousarray(state.R, dtype=np.float64),
-        np.ascontiguousarray(state.T, dtype=np.float64),
-        np.ascontiguousarray(state.u, dtype=np.float64),
-        np.ascontiguousarray(target_m, dtype=np.float64),
-        np.ascontiguousarray(informed, dtype=np.bool_),
-        np.ascontiguousarray(pairs, dtype=np.int64), p, c0, out,
-    )  # fmt: skip
+    f = _compiled_arg
+    _energy_pairs(f(state.R, np.float64), f(state.T, np.float64), f(state.u, np.float64),
+                  f(target_m, np.float64), f(informed, np.bool_), f(pairs, np.int64), p, c0,
+                  out)  # fmt: skip
     return Energy(K=float(out[0]), J_H=float(out[1]), J_F=float(out[2]), J_T=float(out[3]))
 
 
@@ -1512,7 +1518,7 @@ def kernel_lambda2(
     ``warm.block``; a solve that misses the check is done again by graph.lambda2 itself."""
     if n_agents < 2:
         return 0.0
-    pairs64 = np.ascontiguousarray(pairs, dtype=np.int64).reshape(-1, 2)
+    pairs64 = _compiled_arg(pairs, np.int64).reshape(-1, 2)
     if n_agents <= graph.DENSE_LAMBDA2_MAX:
         with graph.solve_threads(n_agents):  # as graph.lambda2's dense solve
             return float(_lambda2_dense(n_agents, pairs64))
@@ -1633,11 +1639,9 @@ def kernel_setpoints(
     n = a.shape[0]
     out = np.zeros((n, 8))
     valid = np.zeros(n, dtype=np.bool_)
-    f = np.ascontiguousarray
-    _setpoints(f(a, dtype=np.float64), f(r, dtype=np.float64), f(q, dtype=np.float64),
-               f(T, dtype=np.float64), f(N, dtype=np.float64), f(B, dtype=np.float64),
-               f(u, dtype=np.float64), f(R, dtype=np.float64), f(airspeed_mps, dtype=np.float64),
-               lim, out, valid)  # fmt: skip
+    f, d = _compiled_arg, np.float64
+    _setpoints(f(a, d), f(r, d), f(q, d), f(T, d), f(N, d), f(B, d), f(u, d), f(R, d),
+               f(airspeed_mps, d), lim, out, valid)  # fmt: skip
     return Setpoints(bank_rad=out[:, 0].copy(), pitch_rad=out[:, 1].copy(),
                      load_factor=out[:, 2].copy(), airspeed_mps=out[:, 3].copy(),
                      climb_mps=out[:, 4].copy(), altitude_m=out[:, 5].copy(),
@@ -1681,12 +1685,12 @@ def kernel_controls(
         ds, dd2, dgb, dG = _direct_scratch(n)
         _direct(x, p, ds, dd2, dgb, dG, acc, False)
     else:
-        _given_pairs(x, p, np.ascontiguousarray(pairs, dtype=np.int64), acc)
+        _given_pairs(x, p, _compiled_arg(pairs, np.int64), acc)
     ctrl = np.zeros((n, 3))
     terms = np.zeros((n, 3, 4))
     deg = np.zeros(n)
-    target = np.ascontiguousarray(target_m, dtype=np.float64)
-    inf = np.ascontiguousarray(informed, dtype=np.bool_)
+    target = _compiled_arg(target_m, np.float64)
+    inf = _compiled_arg(informed, np.bool_)
     _agents(x, acc, target, inf, p, idx, gain_table(n), ctrl, terms, deg)
     if obstacles_m is not None:
         obs, orad, ogain = obstacle_set(obstacles_m, obstacle_radius_m, obstacle_gain)

@@ -18,6 +18,7 @@ from swarm_guidance.energy import energy
 from swarm_guidance.graph import pairs_direct
 from swarm_guidance.kernel import kernel_controls, simulate_fast
 from swarm_guidance.params import TERMS, AgentParams, ControllerParams, Gains, Saturation
+from swarm_guidance.service.setpoints import VehicleLimits
 from swarm_guidance.scenario import Scenario, load_scenario, scenario_from_dict
 from swarm_guidance.simulate import Trajectory, simulate
 from swarm_guidance.state import SwarmState, frame_from_heading
@@ -345,3 +346,45 @@ def test_smallest_neighbour_distance_by_integer_minimum():
         inside = d2[d2 <= rs2]
         want = float(inside.min()) if inside.size else np.inf
         assert kernel._min_neighbour_d2(d2, rs2) == want
+
+
+def _read_only(a):
+    out = np.array(a)
+    out.flags.writeable = False
+    return out
+
+
+def test_read_only_inputs_reach_the_code_compiled_for_writable_ones():
+    """numba types a read-only array apart from a writable one, so a read-only input would
+    compile every function it reaches once more. A mission's waypoints are read-only: the
+    service's warm-up (given them) and its ticks (given a copy) compiled the law twice, the
+    second time in the first tick that commanded a vehicle (a 2-3 s stall with a cold cache,
+    against ArduPlane SITL). The kernel's entry points hand the compiled code writable
+    arrays, so the same inputs read-only add no compiled version, and give the same result."""
+    sc = load_scenario(THESIS / "3d-run2.toml")
+    prob = sc.problem()
+    st = sc.initial
+    target = np.array(prob.waypoints_m[0], dtype=np.float64)
+    inf = np.array(prob.informed)
+    wrapped = (kernel._agents, kernel._node_parts, kernel._energy_pairs, kernel._setpoints,
+               kernel._run)
+    c = kernel_controls(st, target, inf, sc.params)
+    e = kernel.kernel_energy(st, target, inf, sc.params, c.pairs)
+    lim = VehicleLimits()
+    sp = kernel.kernel_setpoints(c.a, c.r, c.q, st.T, st.N, st.B, st.u, st.R, st.u, lim)
+    t1 = simulate_fast(prob, st, sc.dt, 0.02, 5)
+    before = {f: len(f.signatures) for f in wrapped}
+    ro_state = SwarmState(*(_read_only(getattr(st, k)) for k in ("R", "T", "N", "B", "u")))
+    c2 = kernel_controls(ro_state, _read_only(target), _read_only(inf), sc.params)
+    e2 = kernel.kernel_energy(ro_state, _read_only(target), _read_only(inf), sc.params,
+                              _read_only(c.pairs))
+    sp2 = kernel.kernel_setpoints(*(_read_only(v) for v in (c.a, c.r, c.q, st.T, st.N, st.B,
+                                                             st.u, st.R, st.u)), lim)
+    ro_prob = replace(prob, waypoints_m=_read_only(prob.waypoints_m),
+                      informed=_read_only(prob.informed))
+    t2 = simulate_fast(ro_prob, st, sc.dt, 0.02, 5)
+    assert {f: len(f.signatures) for f in wrapped} == before
+    assert np.array_equal(c.a, c2.a) and np.array_equal(c.r, c2.r) and np.array_equal(c.q, c2.q)
+    assert e == e2
+    assert np.array_equal(sp.bank_rad, sp2.bank_rad)
+    assert np.array_equal(t1.R, t2.R)
