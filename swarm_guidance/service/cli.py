@@ -224,6 +224,9 @@ def run_summary(service: Any, recorder: Any, links: Any) -> list[str]:
                f"systems; ticks {c.ticks}, late ticks dropped {c.late_ticks}, stalls "
                f"{c.stalls}; ACKs {c.acks} ({c.refusals} refusals); failsafes {c.failsafes}; "
                f"reboots {c.reboots}")  # fmt: skip
+    if links.counters.unsent:
+        why = ", ".join(f"{n} {k}" for k, n in sorted(links.counters.unsent.items()))
+        out.append(f"messages not sent: {why}")
     for state, sids in sorted(service.control.summary(service.ids or service.tracks).items()):
         out.append(f"{state}: {sids}")
     return out
@@ -446,6 +449,7 @@ def _serve(args: argparse.Namespace) -> int:
             np.savez_compressed(out / "flown.npz", **recorder.arrays())  # type: ignore[arg-type]
             summ = summary(traj, params, evaluate(traj, params))
             summ["bad_messages"] = links.counters.bad_total
+            summ["unsent_messages"] = dict(links.counters.unsent)
             summ["release"] = {"released": report.released, "unconfirmed": report.unconfirmed,
                                "left": {str(k): v for k, v in report.left.items()}}
             summ["service_counters"] = service.counters.__dict__

@@ -93,16 +93,24 @@ def check_signature(mav: Any, msgbuf: bytearray, src_system: int, src_component:
 
 @dataclass
 class LinkCounters:
-    """Counts of what arrived, per kind; ``dropped`` counts bad data by reason."""
+    """Counts of what arrived, per kind; ``dropped`` counts bad input by reason, ``unsent``
+    the messages that could not go out, by reason (a udpin link whose peer has not been heard
+    yet, a socket error): these are not input, and not bad."""
 
     received: Counter[str] = field(default_factory=Counter)
     dropped: Counter[str] = field(default_factory=Counter)
     sent: Counter[str] = field(default_factory=Counter)
+    unsent: Counter[str] = field(default_factory=Counter)
     sent_bytes: int = 0
 
     @property
     def bad_total(self) -> int:
+        """Input dropped as bad, all reasons."""
         return sum(self.dropped.values())
+
+    @property
+    def unsent_total(self) -> int:
+        return sum(self.unsent.values())
 
 
 class TlogWriter:
@@ -284,12 +292,12 @@ class MavLinks:
                 getattr(conn, "clients", None) or conn.last_address
             ):
                 # a udpin link that has not heard its peer yet has nowhere to send: not sent
-                self.counters.dropped["no peer yet"] += 1
+                self.counters.unsent["no peer yet"] += 1
                 continue
             try:
                 buf = mavwire.send(conn.mav, msg)  # pymavlink's send, packed in one pass
             except OSError as e:  # e.g. nobody listening yet on a udpout port
-                self.counters.dropped[f"send error: {e.errno}"] += 1
+                self.counters.unsent[f"send error: {e.errno}"] += 1
                 continue
             sent = True
             self.counters.sent_bytes += len(buf)

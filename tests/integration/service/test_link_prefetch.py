@@ -146,3 +146,30 @@ def test_early_handling_stops_where_the_tick_must_handle_the_rest():
         assert service._handle_early(two, 100.2) == 1
     finally:
         links.close()
+
+
+def test_a_message_a_link_cannot_send_yet_is_counted_unsent_not_bad_input():
+    """A udpin link knows where to send only once it has heard its peer: what the service
+    sends before that (its heartbeat) is counted as not sent, and is not bad input; once the
+    peer is heard, the same message goes out to it over real UDP."""
+    links = MavLinks(["udpin:127.0.0.1:0"])
+    peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    peer.bind(("127.0.0.1", 0))
+    peer.settimeout(5.0)
+    try:
+        links.heartbeat()
+        assert links.counters.unsent == {"no peer yet": 1}
+        assert links.counters.bad_total == 0
+        port = links.conns[0].port.getsockname()[1]
+        peer.sendto(_datagrams(7, 0)[0], ("127.0.0.1", port))
+        deadline = time.monotonic() + 5.0
+        while not links.poll() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        links.heartbeat()
+        data, _ = peer.recvfrom(2048)
+        assert mavlink2.MAVLink(None).parse_buffer(data)[0].get_type() == "HEARTBEAT"
+        assert links.counters.unsent_total == 1
+        assert links.counters.bad_total == 0
+    finally:
+        peer.close()
+        links.close()

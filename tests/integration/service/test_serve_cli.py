@@ -200,4 +200,8 @@ def test_the_law_is_compiled_before_any_link_is_opened(monkeypatch, capsys):
     assert rc == 0
     assert free_while_compiling == [True]
     assert held_while_serving == [True]
-    assert "compiling the control law before any link is opened" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "compiling the control law before any link is opened" in out
+    # nobody was ever heard: the heartbeats had nowhere to go, which is not bad input
+    assert "dropped input: 0 bad" in out
+    assert "no peer yet" in out.split("messages not sent:")[1]

@@ -18,8 +18,8 @@ from swarm_guidance.energy import energy
 from swarm_guidance.graph import pairs_direct
 from swarm_guidance.kernel import kernel_controls, simulate_fast
 from swarm_guidance.params import TERMS, AgentParams, ControllerParams, Gains, Saturation
-from swarm_guidance.service.setpoints import VehicleLimits
 from swarm_guidance.scenario import Scenario, load_scenario, scenario_from_dict
+from swarm_guidance.service.setpoints import VehicleLimits
 from swarm_guidance.simulate import Trajectory, simulate
 from swarm_guidance.state import SwarmState, frame_from_heading
 
@@ -384,7 +384,8 @@ def test_read_only_inputs_reach_the_code_compiled_for_writable_ones():
                       informed=_read_only(prob.informed))
     t2 = simulate_fast(ro_prob, st, sc.dt, 0.02, 5)
     assert {f: len(f.signatures) for f in wrapped} == before
-    assert np.array_equal(c.a, c2.a) and np.array_equal(c.r, c2.r) and np.array_equal(c.q, c2.q)
+    for k in ("a", "r", "q"):
+        assert np.array_equal(getattr(c, k), getattr(c2, k))
     assert e == e2
     assert np.array_equal(sp.bank_rad, sp2.bank_rad)
     assert np.array_equal(t1.R, t2.R)
