@@ -76,7 +76,7 @@ import math
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any, Literal
+from typing import Literal
 
 import numba
 import numpy as np
@@ -86,7 +86,7 @@ from numpy.typing import NDArray
 from swarm_guidance import graph
 from swarm_guidance.control import Controls, obstacle_set
 from swarm_guidance.energy import Energy
-from swarm_guidance.kernel_cells import half_list, pairs_cells
+from swarm_guidance.kernel_cells import compiled_arg, half_list, pairs_cells
 from swarm_guidance.kernel_fiedler import BLOCK as FIEDLER_BLOCK
 from swarm_guidance.kernel_fiedler import connected, fiedler, neighbour_rows
 from swarm_guidance.kernel_math import (
@@ -159,16 +159,6 @@ def check_supported(params: ControllerParams) -> None:
             "the compiled kernel implements the thesis law only: these parameters switch on "
             "the extensions of docs/design/law.md §10; use the reference simulator"
         )
-
-
-def _compiled_arg(a: Any, dtype: Any) -> NDArray[Any]:
-    """``a`` as a C-contiguous, writable array of ``dtype``: the type the compiled functions
-    are compiled for (a copy only if ``a`` is not one already). numba types a read-only
-    array apart, so a read-only input (a mission's waypoints are) would compile every
-    function it reaches once more: seconds to tens of seconds with a cold cache, in the
-    first tick that meets it (seen in the service against ArduPlane SITL: a 2-3 s stall)."""
-    out = np.ascontiguousarray(a, dtype=dtype)
-    return out if out.flags.writeable else out.copy()
 
 
 def check_problem(problem: Problem) -> None:
@@ -1028,8 +1018,8 @@ class _DiagnosticsBeside:
         gn, ag = params.gains, params.agent
         self.p, _ = pack_params(params)
         self.c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
-        self.wps = _compiled_arg(problem.waypoints_m, np.float64)
-        self.informed = _compiled_arg(problem.informed, np.bool_)
+        self.wps = compiled_arg(problem.waypoints_m, np.float64)
+        self.informed = compiled_arg(problem.informed, np.bool_)
         self.want = bool(want_lambda2)
         self.R, self.T, self.u = R, T, u  # the logs, rows final once logged
         n_log = u.shape[0]
@@ -1108,13 +1098,13 @@ def simulate_fast(
     check_problem(problem)
     ob = problem.obstacles
     if ob is not None and ob.count > 0:
-        obs0, obsv, orad, ogain = (_compiled_arg(a, np.float64) for a in (
+        obs0, obsv, orad, ogain = (compiled_arg(a, np.float64) for a in (
             ob.position_m, ob.velocity_mps, ob.radius_m, ob.gain))  # fmt: skip
     else:
         obs0, obsv = np.zeros((0, 3)), np.zeros((0, 3))
         orad, ogain = np.zeros(0), np.zeros(0)
-    wps = _compiled_arg(problem.waypoints_m, np.float64)
-    informed = _compiled_arg(problem.informed, np.bool_)
+    wps = compiled_arg(problem.waypoints_m, np.float64)
+    informed = compiled_arg(problem.informed, np.bool_)
     threads = numba.get_num_threads() if threads is None else max(1, int(threads))
     direct = n <= DIRECT_MAX_AGENTS
     nchunk = 1 if direct else CHUNKS
@@ -1455,17 +1445,19 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
     c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
     n_log = traj.t.shape[0]
     out = np.zeros((n_log, 5))
+    f = compiled_arg
+    R, T, u, inf = f(traj.R, np.float64), f(traj.T, np.float64), f(traj.u, np.float64), f(
+        problem.informed, np.bool_)
     if n <= graph.DENSE_LAMBDA2_MAX:
-        _diagnostics_dense(traj.R, traj.T, traj.u, targets, problem.informed, p, c0,
-                           bool(lambda2), out)  # fmt: skip
+        _diagnostics_dense(R, T, u, targets, inf, p, c0, bool(lambda2), out)
         _fill(traj, out)
         return
     nb = max(1, min(SPARSE_DIAG_BLOCKS, n_log))
     X = np.empty((nb, FIEDLER_BLOCK, n))
     X[:] = np.random.default_rng(0).standard_normal((FIEDLER_BLOCK, n))
     skin = SPARSE_DIAG_SKIN_FRACTION * ag.sensing_range
-    _diagnostics_sparse(traj.R, traj.T, traj.u, targets, problem.informed, p, c0, bool(lambda2),
-                        skin, graph.LOBPCG_TOL, graph.LOBPCG_MAXITER, X, out)  # fmt: skip
+    _diagnostics_sparse(R, T, u, targets, inf, p, c0, bool(lambda2), skin, graph.LOBPCG_TOL,
+                        graph.LOBPCG_MAXITER, X, out)  # fmt: skip
     if lambda2:
         for k in np.flatnonzero(np.isnan(out[:, 4])):
             out[k, 4] = graph.lambda2(n, pairs_cells(traj.R[k], ag.sensing_range))
@@ -1487,7 +1479,7 @@ def kernel_energy(
     gn, ag = params.gains, params.agent
     c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
     out = np.zeros(4)
-    f = _compiled_arg
+    f = compiled_arg
     _energy_pairs(f(state.R, np.float64), f(state.T, np.float64), f(state.u, np.float64),
                   f(target_m, np.float64), f(informed, np.bool_), f(pairs, np.int64), p, c0,
                   out)  # fmt: skip
@@ -1518,7 +1510,7 @@ def kernel_lambda2(
     ``warm.block``; a solve that misses the check is done again by graph.lambda2 itself."""
     if n_agents < 2:
         return 0.0
-    pairs64 = _compiled_arg(pairs, np.int64).reshape(-1, 2)
+    pairs64 = compiled_arg(pairs, np.int64).reshape(-1, 2)
     if n_agents <= graph.DENSE_LAMBDA2_MAX:
         with graph.solve_threads(n_agents):  # as graph.lambda2's dense solve
             return float(_lambda2_dense(n_agents, pairs64))
@@ -1639,7 +1631,7 @@ def kernel_setpoints(
     n = a.shape[0]
     out = np.zeros((n, 8))
     valid = np.zeros(n, dtype=np.bool_)
-    f, d = _compiled_arg, np.float64
+    f, d = compiled_arg, np.float64
     _setpoints(f(a, d), f(r, d), f(q, d), f(T, d), f(N, d), f(B, d), f(u, d), f(R, d),
                f(airspeed_mps, d), lim, out, valid)  # fmt: skip
     return Setpoints(bank_rad=out[:, 0].copy(), pitch_rad=out[:, 1].copy(),
@@ -1685,12 +1677,12 @@ def kernel_controls(
         ds, dd2, dgb, dG = _direct_scratch(n)
         _direct(x, p, ds, dd2, dgb, dG, acc, False)
     else:
-        _given_pairs(x, p, _compiled_arg(pairs, np.int64), acc)
+        _given_pairs(x, p, compiled_arg(pairs, np.int64), acc)
     ctrl = np.zeros((n, 3))
     terms = np.zeros((n, 3, 4))
     deg = np.zeros(n)
-    target = _compiled_arg(target_m, np.float64)
-    inf = _compiled_arg(informed, np.bool_)
+    target = compiled_arg(target_m, np.float64)
+    inf = compiled_arg(informed, np.bool_)
     _agents(x, acc, target, inf, p, idx, gain_table(n), ctrl, terms, deg)
     if obstacles_m is not None:
         obs, orad, ogain = obstacle_set(obstacles_m, obstacle_radius_m, obstacle_gain)

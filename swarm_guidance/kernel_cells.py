@@ -16,6 +16,8 @@ j > i, so each unordered pair is stored once.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
@@ -149,12 +151,22 @@ def half_to_pairs(start: NDArray[np.int64], items: NDArray[np.int64]) -> NDArray
     return out
 
 
+def compiled_arg(a: Any, dtype: Any) -> NDArray[Any]:
+    """``a`` as a C-contiguous, writable array of ``dtype``: the type the kernel's compiled
+    functions are compiled for (a copy only if ``a`` is not one already). numba types a
+    read-only array apart, so a read-only input (a mission's waypoints are) would compile
+    every function it reaches once more: 10-20 s with a cold cache, in the first call that
+    meets it (seen in the service against ArduPlane SITL: a stall of 1.7-3.3 s)."""
+    out = np.ascontiguousarray(a, dtype=dtype)
+    return out if out.flags.writeable else out.copy()
+
+
 def pairs_cells(R: NDArray[np.float64], r_sen: float) -> graph.Pairs:
     """All pairs i < j with ``dx*dx + dy*dy + dz*dz <= r_sen*r_sen``, found with a cell list.
 
     R: (n, 3) positions, m. Returns (n_pairs, 2) pairs sorted lexicographically, the same
     array as :func:`swarm_guidance.graph.pairs_direct`.
     """
-    R = np.ascontiguousarray(R, dtype=np.float64)
+    R = compiled_arg(R, np.float64)
     start, items = half_list(R, float(r_sen))
     return half_to_pairs(start, items).astype(np.intp)

@@ -188,9 +188,11 @@ def _apply_operator(service: Any, line: str, now: float) -> str:
 
 
 def warm_up(config: Any) -> float:
-    """Compile the tick's functions on a small swarm before any link is opened (a cold
-    numba cache costs seconds on the first call). Returns the seconds it took."""
+    """Compile the tick's functions before any link is opened (a cold numba cache costs
+    10-20 s): on three vehicles, with and without an obstacle, and on one more than the
+    kernel's all-pairs pass takes (its pair-list pass). Returns the seconds it took."""
     from swarm_guidance.initial import rings
+    from swarm_guidance.kernel import DIRECT_MAX_AGENTS
     from swarm_guidance.service.service import compiled_tick_functions, guide
 
     t0 = time.perf_counter()
@@ -201,6 +203,10 @@ def warm_up(config: Any) -> float:
         guide(st, config.waypoints_m[0], np.array([True, False, False]), st.u,
               config.controller_params(), config.limits, fns=compiled_tick_functions(),
               obstacles_m=st.R[:1] + 5.0)  # fmt: skip
+        m = DIRECT_MAX_AGENTS + 1
+        big = rings([m], [m * 10.0], [0.0], [100.0], config.params.agent.cruise_speed)
+        guide(big, config.waypoints_m[0], np.arange(m) == 0, big.u, config.controller_params(),
+              config.limits, fns=compiled_tick_functions())  # fmt: skip
     return time.perf_counter() - t0
 
 
@@ -342,8 +348,8 @@ def _serve(args: argparse.Namespace) -> int:
             lambda2_period_s=args.lambda2_period,
         )  # fmt: skip
 
-    # The law is compiled before any link is opened (a cold numba cache costs tens of
-    # seconds): an autopilot streaming to a listening link meanwhile would leave the first
+    # The law is compiled before any link is opened (a cold numba cache costs 10-20 s):
+    # an autopilot streaming to a listening link meanwhile would leave the first
     # tick a backlog of stale telemetry to read. A mission still to come from a vehicle has a
     # stand-in waypoint here: compiling does not depend on where the waypoints are.
     config = config_for(waypoints if waypoints is not None else np.array([[0.0, 0.0, 100.0]]),

@@ -93,9 +93,10 @@ def check_signature(mav: Any, msgbuf: bytearray, src_system: int, src_component:
 
 @dataclass
 class LinkCounters:
-    """Counts of what arrived, per kind; ``dropped`` counts bad input by reason, ``unsent``
-    the messages that could not go out, by reason (a udpin link whose peer has not been heard
-    yet, a socket error): these are not input, and not bad."""
+    """Counts of what arrived, per kind; ``dropped`` counts bad input by reason; ``sent``
+    each message sent (on one link or more), ``unsent`` each link a message could not go out
+    on, by reason (a udpin link whose peer has not been heard yet, a socket error): not
+    input, and not bad."""
 
     received: Counter[str] = field(default_factory=Counter)
     dropped: Counter[str] = field(default_factory=Counter)

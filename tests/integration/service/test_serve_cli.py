@@ -165,7 +165,7 @@ def _udp_port_free(port: int) -> bool:
 
 
 def test_the_law_is_compiled_before_any_link_is_opened(monkeypatch, capsys):
-    """A cold cache costs tens of seconds of compiling: were a listening link open by then, an
+    """A cold cache costs 10-20 s of compiling: were a listening link open by then, an
     autopilot streaming to it would leave the first tick a backlog of stale telemetry. While
     the law compiles, the port of serve's listening link is still free; once it runs, serve
     holds it (the probe binds without SO_REUSEADDR, so it cannot share the link's port)."""
@@ -193,6 +193,7 @@ def test_the_law_is_compiled_before_any_link_is_opened(monkeypatch, capsys):
 
     monkeypatch.setattr(service_cli, "warm_up", warm_up)
     monkeypatch.setattr(GuidanceService, "tick", tick)
+    monkeypatch.setattr(signal, "signal", lambda *a: None)  # serve's handlers stay out of pytest
     rc = main(["serve", "--mission", str(ROOT / "scenarios/missions/thesis-2d.plan"),
                "--scenario", str(ROOT / "scenarios/thesis/2d-run1.toml"),
                "--informed", "1", "--connect", f"udpin:127.0.0.1:{port}", "--duration", "0.3",
@@ -205,3 +206,44 @@ def test_the_law_is_compiled_before_any_link_is_opened(monkeypatch, capsys):
     # nobody was ever heard: the heartbeats had nowhere to go, which is not bad input
     assert "dropped input: 0 bad" in out
     assert "no peer yet" in out.split("messages not sent:")[1]
+
+
+def test_a_mission_from_a_vehicle_replaces_the_stand_in_waypoint_of_the_warm_up(monkeypatch):
+    """With --mission-from-vehicle the law is compiled on a stand-in waypoint before the link
+    opens; the service must then fly the downloaded mission, in its frame, not the stand-in.
+    The download itself (tested in test_mission_from_vehicle.py) is replaced by a known
+    mission; the link is real (udpin on loopback)."""
+    from swarm_guidance.cli import main
+    from swarm_guidance.service import cli as service_cli
+    from swarm_guidance.service.service import GuidanceService
+
+    mission = np.array([[400.0, -250.0, 120.0], [900.0, 300.0, 150.0]])
+    origin = (-35.363261, 149.165230, 584.0)
+    seen: dict = {}
+
+    def download(links, sysid):
+        seen["download_after_warm_up"] = "warm_up" in seen
+        return mission.copy(), origin
+
+    real_warm_up, real_init = service_cli.warm_up, GuidanceService.__init__
+
+    def warm_up(config):
+        seen["warm_up"] = np.array(config.waypoints_m)
+        return real_warm_up(config)
+
+    def init(self, config, *a, **k):
+        seen["config"] = config
+        real_init(self, config, *a, **k)
+
+    monkeypatch.setattr(service_cli, "_mission_from_vehicle", download)
+    monkeypatch.setattr(service_cli, "warm_up", warm_up)
+    monkeypatch.setattr(GuidanceService, "__init__", init)
+    monkeypatch.setattr(signal, "signal", lambda *a: None)
+    rc = main(["serve", "--mission-from-vehicle", "1", "--informed", "1",
+               "--scenario", str(ROOT / "scenarios/thesis/2d-run1.toml"),
+               "--connect", "udpin:127.0.0.1:0", "--duration", "0.3", "--quiet"])  # fmt: skip
+    assert rc == 0
+    assert seen["download_after_warm_up"]
+    assert not np.array_equal(seen["warm_up"], mission)  # the stand-in
+    assert np.array_equal(seen["config"].waypoints_m, mission)
+    assert tuple(seen["config"].origin) == origin

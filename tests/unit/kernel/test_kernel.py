@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from swarm_guidance import graph, kernel
+from swarm_guidance import graph, kernel, kernel_cells
 from swarm_guidance.control import compute_controls
 from swarm_guidance.energy import energy
 from swarm_guidance.graph import pairs_direct
@@ -358,8 +358,8 @@ def test_read_only_inputs_reach_the_code_compiled_for_writable_ones():
     """numba types a read-only array apart from a writable one, so a read-only input would
     compile every function it reaches once more. A mission's waypoints are read-only: the
     service's warm-up (given them) and its ticks (given a copy) compiled the law twice, the
-    second time in the first tick that commanded a vehicle (a 2-3 s stall with a cold cache,
-    against ArduPlane SITL). The kernel's entry points hand the compiled code writable
+    second time in the first tick that commanded a vehicle (a stall of 1.7-3.3 s with a cold
+    cache, against ArduPlane SITL). The kernel's entry points hand the compiled code writable
     arrays, so the same inputs read-only add no compiled version, and give the same result."""
     sc = load_scenario(THESIS / "3d-run2.toml")
     prob = sc.problem()
@@ -367,15 +367,20 @@ def test_read_only_inputs_reach_the_code_compiled_for_writable_ones():
     target = np.array(prob.waypoints_m[0], dtype=np.float64)
     inf = np.array(prob.informed)
     wrapped = (kernel._agents, kernel._node_parts, kernel._energy_pairs, kernel._setpoints,
-               kernel._run)
+               kernel._run, kernel._given_pairs, kernel._diagnostics_dense,
+               kernel_cells.half_list)
     c = kernel_controls(st, target, inf, sc.params)
+    cp = kernel_controls(st, target, inf, sc.params, pairs=c.pairs)
     e = kernel.kernel_energy(st, target, inf, sc.params, c.pairs)
     lim = VehicleLimits()
     sp = kernel.kernel_setpoints(c.a, c.r, c.q, st.T, st.N, st.B, st.u, st.R, st.u, lim)
     t1 = simulate_fast(prob, st, sc.dt, 0.02, 5)
+    kernel.diagnostics(t1, prob)
     before = {f: len(f.signatures) for f in wrapped}
     ro_state = SwarmState(*(_read_only(getattr(st, k)) for k in ("R", "T", "N", "B", "u")))
     c2 = kernel_controls(ro_state, _read_only(target), _read_only(inf), sc.params)
+    cp2 = kernel_controls(ro_state, _read_only(target), _read_only(inf), sc.params,
+                          pairs=_read_only(c.pairs))
     e2 = kernel.kernel_energy(ro_state, _read_only(target), _read_only(inf), sc.params,
                               _read_only(c.pairs))
     sp2 = kernel.kernel_setpoints(*(_read_only(v) for v in (c.a, c.r, c.q, st.T, st.N, st.B,
@@ -383,9 +388,14 @@ def test_read_only_inputs_reach_the_code_compiled_for_writable_ones():
     ro_prob = replace(prob, waypoints_m=_read_only(prob.waypoints_m),
                       informed=_read_only(prob.informed))
     t2 = simulate_fast(ro_prob, st, sc.dt, 0.02, 5)
+    t3 = replace(t1, R=_read_only(t1.R), T=_read_only(t1.T), u=_read_only(t1.u))
+    kernel.diagnostics(t3, ro_prob)
     assert {f: len(f.signatures) for f in wrapped} == before
     for k in ("a", "r", "q"):
         assert np.array_equal(getattr(c, k), getattr(c2, k))
+        assert np.array_equal(getattr(cp, k), getattr(cp2, k))
     assert e == e2
     assert np.array_equal(sp.bank_rad, sp2.bank_rad)
     assert np.array_equal(t1.R, t2.R)
+    assert np.array_equal(t1.V, t3.V)
+    assert np.array_equal(t1.lambda2, t3.lambda2)

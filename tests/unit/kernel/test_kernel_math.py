@@ -230,15 +230,17 @@ def test_g_over_lanes_is_the_contracted_scalar_loop_bit_for_bit(seed, w):
     rng = np.random.default_rng(seed)
     d2 = rng.uniform(0.0, 4000.0, w + 9) * 10.0 ** rng.integers(-6, 4, w + 9)
     d2[rng.integers(0, w + 9, 3)] = 0.0
+    d2[rng.integers(0, w + 9, 2)] = [np.inf, np.nan]  # not neighbours, whatever the radius
     a, b = rng.uniform(0.1, 5.0), rng.uniform(1.0, 200.0)
     r0, inv_c = rng.uniform(0.0, 30.0), 1.0 / rng.uniform(0.5, 200.0)
-    rs2 = float(rng.choice([np.inf, np.median(d2), d2[0]]))  # d2[0]: one exactly at r_sen
+    # d2[0]: a candidate exactly at r_sen (or a radius that is not finite)
+    rs2 = float(rng.choice([np.inf, np.median(d2[np.isfinite(d2)]), d2[0]]))
     want, got = d2.copy(), d2.copy()
     _g_scalar_contracted(want, w, a, b, r0, inv_c, rs2)
     _g_lanes(got, w, a, b, r0, inv_c, rs2)
     nan = np.isnan(want)
     assert np.array_equal(nan, np.isnan(got))
-    assert np.array_equal(nan[:w], d2[:w] > rs2)
+    assert np.array_equal(nan[:w], ~(d2[:w] <= rs2))
     assert np.array_equal(want[~nan].view(np.int64), got[~nan].view(np.int64))
     assert np.array_equal(got[w:].view(np.int64), d2[w:].view(np.int64))
 
