@@ -16,7 +16,10 @@ import pytest
 
 from tests.integration.flight_sim.mavclient import free_base_port, mavutil
 
-pytestmark = pytest.mark.timeout(120)
+pytestmark = pytest.mark.timeout(180)
+
+#: Position fixes of aircraft 1 the test wants in MAVProxy's log (the checks below need > 50).
+_FIXES_WANTED = 80
 
 BIN = Path(sys.executable).parent
 
@@ -29,6 +32,20 @@ def _mavproxy() -> list[str]:
     if not exe.exists():
         pytest.fail("mavproxy.py is not installed (it is a dev dependency)")
     return [sys.executable, str(exe)]
+
+
+def _fixes_logged(tlog: Path) -> int:
+    """GLOBAL_POSITION_INT of system 1 in MAVProxy's log so far (it may end mid-record)."""
+    if not tlog.exists():
+        return 0
+    n = 0
+    try:
+        log = mavutil.mavlink_connection(str(tlog))
+        while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+            n += m.get_srcSystem() == 1
+    except Exception:  # a record still being written
+        pass
+    return n
 
 
 def test_mavproxy_switches_mode_arms_and_reads_a_position_that_moves_as_predicted(
@@ -52,7 +69,9 @@ def test_mavproxy_switches_mode_arms_and_reads_a_position_that_moves_as_predicte
             env={**os.environ, "HOME": str(tmp_path), "PYTHONUNBUFFERED": "1"},
         )  # fmt: skip
         # MAVProxy takes seconds to start, more on a loaded machine: wait for both commands'
-        # answers (at most 60 s), then 10 s of flight in GUIDED for its log.
+        # answers (at most 60 s), then at least 10 s of flight in GUIDED, and on until its log
+        # holds enough fixes (at most 60 s more: on a loaded machine flight-sim falls behind
+        # its speed-up and MAVProxy behind its log).
         lines: list[str] = []
         reader = threading.Thread(target=lambda: lines.extend(proxy.stdout or ()), daemon=True)
         reader.start()
@@ -62,6 +81,9 @@ def test_mavproxy_switches_mode_arms_and_reads_a_position_that_moves_as_predicte
         ):
             time.sleep(0.2)
         time.sleep(10.0)
+        deadline = time.monotonic() + 60.0
+        while time.monotonic() < deadline and _fixes_logged(tmp_path / "mav.tlog") < _FIXES_WANTED:
+            time.sleep(1.0)
         proxy.send_signal(signal.SIGINT)
         try:
             proxy.wait(timeout=15)
