@@ -80,7 +80,8 @@ def _write_flown(run: Any, out: Path, figures: bool = True) -> dict[str, Any]:
         tick_compute_ms_p99=float(np.percentile(ticks, 99)) if ticks.size else math.nan,
         tick_total_ms_mean=float(total.mean()) if total.size else math.nan,
         tick_total_ms_median=float(np.median(total)) if total.size else math.nan,
-        bad_messages=run.bad_messages, service_counters=run.service.counters.__dict__,
+        bad_messages=run.bad_messages, unsent_messages=run.unsent_messages,
+        service_counters=run.service.counters.__dict__,
         rejected_telemetry={str(s): t.counters.__dict__ for s, t in run.service.tracks.items()},
         cruise_speed_flown=sc.params.agent.cruise_speed,
     )  # fmt: skip

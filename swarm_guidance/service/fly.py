@@ -169,6 +169,8 @@ class FlownRun:
     service: GuidanceService
     recorder: FlightRecorder
     bad_messages: int
+    #: Sends a link could not make, by reason (LinkCounters.unsent: not input, not bad).
+    unsent_messages: dict[str, int] = field(default_factory=dict)
 
     @property
     def real_time_factor(self) -> float:
@@ -468,4 +470,5 @@ def fly(
         tick_total_s=loop.tick_total_s,
         active=loop.recorder.active(), service=loop.service, recorder=loop.recorder,
         bad_messages=loop.links.counters.bad_total,
+        unsent_messages=dict(loop.links.counters.unsent),
     )  # fmt: skip

@@ -7,6 +7,7 @@ theirs only between steps, so every socket sees the same datagrams in the same o
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -74,6 +75,7 @@ def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs
         _same(getattr(here.trajectory, f.name), getattr(there.trajectory, f.name), f.name)
     _same(here.active, there.active, "active")
     assert here.bad_messages == there.bad_messages
+    assert here.unsent_messages == there.unsent_messages
     # the aircraft's own states (from the FDMs), after every tick
     assert len(here_states) == len(there_states)
     for s0, s1 in zip(here_states, there_states, strict=True):
@@ -165,6 +167,10 @@ def test_the_fly_command_takes_the_option(tmp_path):
         assert sorted(a.files) == sorted(b.files)
         for k in a.files:
             _same(a[k], b[k], f"{name}: {k}")
+    for d in ("in", "out"):  # what could not be sent is reported, apart from bad input
+        crit = json.loads((tmp_path / d / "criteria.json").read_text())
+        assert crit["bad_messages"] == 0
+        assert isinstance(crit["unsent_messages"], dict)
 
 
 def test_group_slices_cover_the_swarm_in_order():
