@@ -1445,9 +1445,8 @@ def diagnostics(traj: Trajectory, problem: Problem, *, lambda2: bool = True) -> 
     c0 = C0(gn.apf_a, params.apf_b, gn.apf_c, ag.wingspan, ag.separation)
     n_log = traj.t.shape[0]
     out = np.zeros((n_log, 5))
-    f = compiled_arg
-    R, T, u, inf = f(traj.R, np.float64), f(traj.T, np.float64), f(traj.u, np.float64), f(
-        problem.informed, np.bool_)
+    R, T, u = (compiled_arg(a, np.float64) for a in (traj.R, traj.T, traj.u))
+    inf = compiled_arg(problem.informed, np.bool_)
     if n <= graph.DENSE_LAMBDA2_MAX:
         _diagnostics_dense(R, T, u, targets, inf, p, c0, bool(lambda2), out)
         _fill(traj, out)

@@ -149,6 +149,8 @@ class ControlLedger:
         self.vehicles: dict[int, VehicleControl] = {}
         self.events: list[Event] = []
         self._unread = 0
+        #: Vehicles lost because their HEARTBEAT showed a mode the service did not ask for.
+        self.lost_to_mode_change = 0
 
     # ------------------------------------------------------------------ bookkeeping
     def of(self, sid: int) -> VehicleControl:
@@ -200,6 +202,12 @@ class ControlLedger:
     def heartbeat(self, sid: int, custom_mode: int, now: float) -> None:
         """A HEARTBEAT from vehicle ``sid`` showing ``custom_mode``."""
         vc = self.of(sid)
+        before = vc.state
+        self._heartbeat(vc, sid, custom_mode, now)
+        if vc.state is Control.LOST and before is not Control.LOST:
+            self.lost_to_mode_change += 1
+
+    def _heartbeat(self, vc: VehicleControl, sid: int, custom_mode: int, now: float) -> None:
         vc.last_mode = custom_mode
         if not self.commandable(sid):
             return

@@ -198,16 +198,14 @@ def warm_up(config: Any) -> float:
 
     t0 = time.perf_counter()
     if config.engine != "reference" and not config.params.extensions.active:
-        st = rings([3], [40.0], [0.0], [100.0], config.params.agent.cruise_speed)
-        guide(st, config.waypoints_m[0], np.array([True, False, False]), st.u,
-              config.controller_params(), config.limits, fns=compiled_tick_functions())
-        guide(st, config.waypoints_m[0], np.array([True, False, False]), st.u,
-              config.controller_params(), config.limits, fns=compiled_tick_functions(),
-              obstacles_m=st.R[:1] + 5.0)  # fmt: skip
+        fns, params = compiled_tick_functions(), config.controller_params()
+        cruise = config.params.agent.cruise_speed
+        small = rings([3], [40.0], [0.0], [100.0], cruise)
         m = DIRECT_MAX_AGENTS + 1
-        big = rings([m], [m * 10.0], [0.0], [100.0], config.params.agent.cruise_speed)
-        guide(big, config.waypoints_m[0], np.arange(m) == 0, big.u, config.controller_params(),
-              config.limits, fns=compiled_tick_functions())  # fmt: skip
+        big = rings([m], [m * 10.0], [0.0], [100.0], cruise)
+        for st, obstacles in ((small, None), (small, small.R[:1] + 5.0), (big, None)):
+            guide(st, config.waypoints_m[0], np.arange(st.n_agents) == 0, st.u, params,
+                  config.limits, fns=fns, obstacles_m=obstacles)  # fmt: skip
     return time.perf_counter() - t0
 
 

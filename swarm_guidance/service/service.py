@@ -523,12 +523,8 @@ class GuidanceService:
             tr = self._track(sysid, now)
             if tr is not None:
                 tr.update_heartbeat(int(msg.custom_mode), bool(msg.base_mode & 128), now)
-                before = len(self.control.events)
                 self.control.heartbeat(sysid, tr.custom_mode, now)
-                # a mode the service did not ask for, not announced as a failsafe
-                self.counters.lost_to_pilot += sum(
-                    e.kind == "lost" for e in self.control.events[before:]
-                )
+                self.counters.lost_to_pilot = self.control.lost_to_mode_change
             return
         if kind == "COMMAND_ACK":
             if sysid in self.tracks and self._for_us(msg):
