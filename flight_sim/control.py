@@ -299,7 +299,7 @@ def climb_to_pitch(
     meas: Measured,
     integ_climb: FloatArray,
     gains: Gains,
-    dt_s: float,
+    dt_s: float | FloatArray,
 ) -> tuple[FloatArray, FloatArray]:
     """Pitch command (rad) that tracks a climb rate: trim pitch plus the flight-path angle of
     the commanded climb plus PI on the climb error. Returns ``(pitch_rad, integ_climb)``."""
@@ -345,7 +345,7 @@ def height_demand(
     climb_saturated: NDArray[np.bool_],
     sink_saturated: NDArray[np.bool_],
     gains: Gains,
-    dt_s: float,
+    dt_s: float | FloatArray,
 ) -> tuple[HeightDemand, FloatArray]:
     """One step of ArduPlane's TECS height-demand shaping (``AP_TECS::_update_height_demand``):
     the altitude target is rate-limited at the climb and sink limits (each times its scale),
@@ -358,7 +358,7 @@ def height_demand(
     limited = hd.limited_m + clip(alt_cmd_m - hd.limited_m, -sink_lim, climb_lim)
     tc = max(gains.hdem_tconst_s, 1e-3)
     rate = (limited - hd.demand_m) / tc
-    coef = min(dt_s / (dt_s + tc), 1.0)
+    coef = np.minimum(dt_s / (dt_s + tc), 1.0)
     demand = limited * coef + (1.0 - coef) * hd.demand_m
     rising, falling = demand > hd.demand_m, demand < hd.demand_m
     decay = 1.0 - coef

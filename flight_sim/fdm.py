@@ -267,15 +267,19 @@ class FdmBank:
             throttle(t)
             run()
 
-    def step_read(self, surfaces: FloatArray) -> FdmState:
+    def step_read(self, surfaces: FloatArray, rows: slice | None = None) -> FdmState:
         """:meth:`step`, then :meth:`read`, in one pass: each aircraft's state is read as
         soon as its FDM has run, while its memory is still in the cache (with a few hundred
-        aircraft, reading them all afterwards misses it at nearly every property)."""
+        aircraft, reading them all afterwards misses it at nearly every property).
+
+        ``rows``: step and read only those aircraft (a slice of step 1; ``surfaces`` then has
+        their rows only)."""
+        first, stop = (0, self.n_aircraft) if rows is None else rows.indices(self.n_aircraft)[:2]
         cmd = np.where(np.isfinite(surfaces), surfaces, 0.0).tolist()
         values: list[float] = []
         take = values.extend
         for (aileron, elevator, rudder, throttle, run), (a, e, r, t), getters in zip(
-            self._ops, cmd, self._getters, strict=True
+            self._ops[first:stop], cmd, self._getters[first:stop], strict=True
         ):
             aileron(a)
             elevator(e)
@@ -283,11 +287,12 @@ class FdmBank:
             throttle(t)
             run()
             take(map(operator.call, getters))
-        rows = np.array(values, dtype=np.float64).reshape(len(self._getters), len(_READ))
-        rows *= self._scale
+        out = np.array(values, dtype=np.float64).reshape(stop - first, len(_READ))
+        out *= self._scale
         for i, row in self._frozen.items():
-            rows[i] = row
-        return FdmState(*rows.T.copy())
+            if first <= i < stop:
+                out[i - first] = row
+        return FdmState(*out.T.copy())
 
     def freeze(self, index: int, row: FloatArray) -> None:
         """Stop aircraft ``index`` (a crash): its FDM no longer runs and :meth:`read` reports
@@ -300,8 +305,18 @@ class FdmBank:
         """Indices of the aircraft that were frozen."""
         return frozenset(self._frozen)
 
-    def read(self) -> FdmState:
-        """Current state of every FDM, SI units."""
+    def read(self, rows: slice | None = None) -> FdmState:
+        """Current state of every FDM (``rows``: of those aircraft, a slice of step 1), SI
+        units."""
+        if rows is not None:
+            first, stop = rows.indices(self.n_aircraft)[:2]
+            vals = [get() for getters in self._getters[first:stop] for get in getters]
+            out = np.array(vals, dtype=np.float64).reshape(stop - first, len(_READ))
+            out *= self._scale
+            for i, row in self._frozen.items():
+                if first <= i < stop:
+                    out[i - first] = row
+            return FdmState(*out.T.copy())
         cols = np.array([get() for get in self._getters_flat], dtype=np.float64).reshape(
             len(_READ), len(self._getters)
         )
@@ -310,6 +325,35 @@ class FdmBank:
             cols[:, i] = row
         return FdmState(*cols)
 
+    def rows(self, rows: slice) -> BankRows:
+        """Aircraft ``rows`` (a slice of step 1) of this bank, stepped, read and frozen as a
+        bank of their own."""
+        return BankRows(self, rows)
+
     def sim_time_s(self) -> float:
         """Simulated time of the first FDM, s (all run in lock-step)."""
         return float(self._execs[0].get_sim_time()) if self._execs else 0.0
+
+
+class BankRows:
+    """Aircraft ``rows`` of an :class:`FdmBank` (a slice of step 1), as :class:`FlightSim`
+    steps a block of its aircraft: indices are the block's own."""
+
+    def __init__(self, bank: FdmBank, rows: slice) -> None:
+        self._bank = bank
+        self._rows = rows
+        self._first, stop = rows.indices(bank.n_aircraft)[:2]
+        self.n_aircraft = stop - self._first
+        self.execs = bank.execs[rows]
+
+    def step_read(self, surfaces: FloatArray) -> FdmState:
+        """:meth:`FdmBank.step_read` of these aircraft."""
+        return self._bank.step_read(surfaces, self._rows)
+
+    def read(self) -> FdmState:
+        """:meth:`FdmBank.read` of these aircraft."""
+        return self._bank.read(self._rows)
+
+    def freeze(self, index: int, row: FloatArray) -> None:
+        """:meth:`FdmBank.freeze` of the block's aircraft ``index``."""
+        self._bank.freeze(self._first + index, row)

@@ -24,8 +24,9 @@ controller or the FDM.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, fields, replace
+from typing import TypeVar
 
 import numpy as np
 import pymap3d
@@ -39,6 +40,7 @@ from mission.frames import LocalFrame
 
 FloatArray = NDArray[np.float64]
 Index = int | Sequence[int] | NDArray[np.integer] | slice | None
+_Rows = TypeVar("_Rows", AttitudeCommand, control.HeightDemand)
 
 BANK, COURSE, ORBIT, LINE = 0, 1, 2, 3
 """Lateral modes."""
@@ -47,6 +49,12 @@ PITCH, ALTITUDE, CLIMB = 0, 1, 2
 THROTTLE, AIRSPEED = 0, 1
 """Speed modes."""
 
+
+BLOCK_AIRCRAFT = 32
+"""At most this many aircraft :meth:`FlightSim.step_blocks` flies together, block after block,
+once there are more than twice as many (its default ``block_aircraft``): a JSBSim FDM's memory
+stays in the cache from one of its steps to the next only while a few dozen of them run in
+turn."""
 
 CRASH_AGL_M = 0.3
 """Height above the terrain at which the airframe touches it, m."""
@@ -106,6 +114,26 @@ class AircraftState:
     def course_rad(self) -> FloatArray:
         """Ground course, true from north, rad in [-π, π)."""
         return np.arctan2(self.vel_enu_mps[:, 0], self.vel_enu_mps[:, 1])
+
+
+def _where_rows(keep: NDArray[np.bool_], old: _Rows, new: _Rows) -> _Rows:
+    """``new`` with ``old``'s rows where ``keep``, field by field (a dataclass of per-aircraft
+    arrays; a field of another length is taken from ``new``)."""
+    n = len(keep)
+    return replace(new, **{
+        f.name: np.where(keep, getattr(old, f.name), getattr(new, f.name))
+        for f in fields(new)
+        if len(getattr(new, f.name)) == n and len(getattr(old, f.name)) == n
+    })  # fmt: skip
+
+
+_ROW_RECORDS = frozenset({"_fdm", "integ", "height_demand", "_cmd"})
+"""FlightSim's attributes that are dataclasses of per-aircraft arrays."""
+
+
+def _writable(a: np.ndarray) -> np.ndarray:
+    """``a``, or a copy of it where it cannot be written."""
+    return a if a.flags.writeable else a.copy()
 
 
 def _finite(name: str, value: ArrayLike) -> FloatArray:
@@ -182,9 +210,13 @@ class FlightSim:
         self._enu_frame = LocalFrame(self.home)
         self._enu_stale = True
         self._cmd: AttitudeCommand | None = None
+        # rows whose next step runs navigation although it is not a navigation step (a
+        # setpoint came), and when each row's navigation last ran
+        self._nav_due = np.ones(n, dtype=bool)
+        self._nav_time_s = np.zeros(n)
         self._state: AircraftState | None = None
-        self._nav_time_s = 0.0
         self.nav_divider = 3
+        self.block_aircraft = BLOCK_AIRCRAFT
         self.wind = wind or Wind()
 
     # ----------------------------------------------------------------------------- placing
@@ -268,6 +300,7 @@ class FlightSim:
         self._v_prev = self._fdm.airspeed_mps.copy()
         self._v_rate = np.zeros(n)
         self._cmd = None
+        self._nav_due[:] = True
         self._state = None
         self._update_enu()
 
@@ -323,13 +356,13 @@ class FlightSim:
             lim = float(self.bank_limit_rad[k])
             self.bank_cmd_rad[k] = min(max(float(bank_rad), -lim), lim)  # type: ignore[arg-type]
             self.lateral_mode[k] = BANK
-            self._cmd = None
+            self._nav_due[k] = True
             return
         i = self._idx(index)
         b = _finite("bank_rad", bank_rad)
         self.bank_cmd_rad[i] = control.clip(b, -self.bank_limit_rad[i], self.bank_limit_rad[i])
         self.lateral_mode[i] = BANK
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_course(
         self, index: Index, course_rad: ArrayLike, bank_limit_rad: ArrayLike | None = None
@@ -344,7 +377,7 @@ class FlightSim:
         )
         self.course_bank_limit_rad[i] = np.minimum(np.abs(lim), self.bank_limit_rad[i])
         self.lateral_mode[i] = COURSE
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_orbit(
         self,
@@ -365,7 +398,7 @@ class FlightSim:
         self.orbit_direction[i] = np.where(_finite("direction", direction) < 0, -1.0, 1.0)
         self.course_bank_limit_rad[i] = self.bank_limit_rad[i]
         self.lateral_mode[i] = ORBIT
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_line(self, index: Index, start_en_m: ArrayLike, end_en_m: ArrayLike) -> None:
         """Fly the straight leg from ``start_en_m`` to ``end_en_m`` (each ``(k, 2)``)."""
@@ -374,7 +407,7 @@ class FlightSim:
         self.line_end_en_m[i] = _finite("end_en_m", end_en_m)
         self.course_bank_limit_rad[i] = self.bank_limit_rad[i]
         self.lateral_mode[i] = LINE
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_pitch(self, index: Index, pitch_rad: ArrayLike) -> None:
         """Hold pitch attitude ``pitch_rad`` (positive nose up), within the aircraft's limits."""
@@ -384,13 +417,13 @@ class FlightSim:
             p_k = float(pitch_rad)  # type: ignore[arg-type]
             self.pitch_cmd_rad[k] = min(max(p_k, g.pitch_min_rad), g.pitch_max_rad)
             self.vertical_mode[k] = PITCH
-            self._cmd = None
+            self._nav_due[k] = True
             return
         i = self._idx(index)
         p = _finite("pitch_rad", pitch_rad)
         self.pitch_cmd_rad[i] = control.clip(p, self.gains.pitch_min_rad, self.gains.pitch_max_rad)
         self.vertical_mode[i] = PITCH
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_altitude(self, index: Index, alt_enu_m: ArrayLike) -> None:
         """Climb or descend to and hold ``alt_enu_m`` (ENU up about home, m)."""
@@ -398,12 +431,12 @@ class FlightSim:
         if k is not None:
             self.alt_cmd_m[k] = alt_enu_m
             self.vertical_mode[k] = ALTITUDE
-            self._cmd = None
+            self._nav_due[k] = True
             return
         i = self._idx(index)
         self.alt_cmd_m[i] = _finite("alt_enu_m", alt_enu_m)
         self.vertical_mode[i] = ALTITUDE
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_climb_rate(self, index: Index, climb_mps: ArrayLike) -> None:
         """Hold the climb rate ``climb_mps`` (up positive), within the aircraft's limits."""
@@ -411,7 +444,7 @@ class FlightSim:
         c = _finite("climb_mps", climb_mps)
         self.climb_cmd_mps[i] = control.clip(c, -self.gains.sink_max_mps, self.gains.climb_max_mps)
         self.vertical_mode[i] = CLIMB
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_throttle(self, index: Index, throttle: ArrayLike) -> None:
         """Fixed throttle in [0, 1]."""
@@ -419,12 +452,12 @@ class FlightSim:
         if k is not None:
             self.throttle_cmd[k] = min(max(float(throttle), 0.0), 1.0)  # type: ignore[arg-type]
             self.speed_mode[k] = THROTTLE
-            self._cmd = None
+            self._nav_due[k] = True
             return
         i = self._idx(index)
         self.throttle_cmd[i] = control.clip(_finite("throttle", throttle), 0.0, 1.0)
         self.speed_mode[i] = THROTTLE
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_airspeed(
         self, index: Index, airspeed_mps: ArrayLike, accel_mps2: ArrayLike = 0.0
@@ -440,7 +473,7 @@ class FlightSim:
             self.airspeed_target_mps[k] = vk
             self.airspeed_accel_mps2[k] = max(float(accel_mps2), 0.0)  # type: ignore[arg-type]
             self.speed_mode[k] = AIRSPEED
-            self._cmd = None
+            self._nav_due[k] = True
             return
         i = self._idx(index)
         v = control.clip(
@@ -453,7 +486,7 @@ class FlightSim:
         self.airspeed_target_mps[i] = v
         self.airspeed_accel_mps2[i] = np.maximum(a, 0.0)
         self.speed_mode[i] = AIRSPEED
-        self._cmd = None
+        self._nav_due[i] = True
 
     def set_rudder_override(self, index: Index, rudder: ArrayLike) -> None:
         """Drive the rudder directly (normalised, positive yaws right) in place of turn
@@ -471,12 +504,12 @@ class FlightSim:
         if k is not None:
             lim_k = abs(float(bank_limit_rad))  # type: ignore[arg-type]
             self.bank_limit_rad[k] = min(lim_k, self.gains.bank_max_rad)
-            self._cmd = None
+            self._nav_due[k] = True
             return
         i = self._idx(index)
         lim = np.abs(_finite("bank_limit_rad", bank_limit_rad))
         self.bank_limit_rad[i] = np.minimum(lim, self.gains.bank_max_rad)
-        self._cmd = None
+        self._nav_due[i] = True
 
     # ----------------------------------------------------------------------------- stepping
     def _update_enu(self) -> None:
@@ -488,10 +521,11 @@ class FlightSim:
         self._pos_enu = np.stack([np.atleast_1d(e), np.atleast_1d(n), np.atleast_1d(u)], axis=1)
 
     def _commands(self) -> AttitudeCommand:
-        # Time since navigation last ran: it runs every nav_divider steps, or sooner after a
-        # setpoint change.
-        dt_nav = min(max(self.time_s - self._nav_time_s, 0.0), self.nav_divider * self.dt_s)
-        self._nav_time_s = self.time_s
+        # Each aircraft's time since its navigation last ran: it runs every nav_divider steps,
+        # or sooner after a setpoint change on that aircraft.
+        dt_nav = np.minimum(np.maximum(self.time_s - self._nav_time_s, 0.0),
+                            self.nav_divider * self.dt_s)  # fmt: skip
+        self._nav_time_s = np.full(self.n_aircraft, self.time_s)
         f = self._fdm
         g = self.gains
         n = self.n_aircraft
@@ -597,13 +631,21 @@ class FlightSim:
             return
         alpha = self.dt_s / (self.dt_s + 0.1)  # 0.1 s low-pass of the airspeed rate
         for _ in range(n_steps):
-            if self._cmd is None or self.steps % self.nav_divider == 0:
+            due = self._nav_due
+            if self._cmd is None or self.steps % self.nav_divider == 0 or due.all():
                 self._update_enu()
                 self._cmd = self._commands()
+                due[:] = False
+            elif due.any():
+                self._update_enu()
+                self._navigate_early(due.copy())
+                due[:] = False
             if self._gain_vector[0] is not self.gains:
                 self._gain_vector = (self.gains, control_compiled.gain_vector(self.gains))
+            cmd = self._cmd
+            assert cmd is not None  # navigation ran above at the first step
             self._surfaces, self.integ = control_compiled.inner_loop(
-                self._measured(), self._cmd, self.integ, self._gain_vector[1], self.dt_s
+                self._measured(), cmd, self.integ, self._gain_vector[1], self.dt_s
             )
             forced = np.isfinite(self.rudder_override)
             if forced.any():
@@ -615,6 +657,99 @@ class FlightSim:
             self._v_rate = (1 - alpha) * self._v_rate + alpha * (v - self._v_prev) / self.dt_s
             self._v_prev = v
             self.steps += 1
+        self._enu_stale = True
+
+    def step_blocks(self, n_steps: int, every: int,
+                    between: Callable[[slice], object]) -> None:  # fmt: skip
+        """Advance every aircraft by ``n_steps`` steps, ``every`` steps at a time with
+        ``between(rows)`` before the first batch, between batches and after the last, and
+        the aircraft in blocks of at most ``block_aircraft``: each block flies the whole span
+        before the next starts. While ``between`` runs for a block, :attr:`time_s` (and
+        :meth:`state`, setpoints) are that block's; the others' rows are where they stopped.
+
+        What each aircraft flies does not depend on the blocks: aircraft share nothing but
+        the regular navigation steps, which come for all at the same steps, and a setpoint
+        runs navigation early for its own aircraft only. With a hundred aircraft or more the
+        blocks keep each FDM's memory in the cache across its steps (docs/speed.md, round
+        seven)."""
+        n, size = self.n_aircraft, max(int(self.block_aircraft), 1)
+        if n <= 2 * size:  # a few dozen run as fast all in turn, without the blocks' overhead
+            done = 0
+            while done < n_steps:
+                between(slice(0, n))
+                k = min(every, n_steps - done)
+                self.step(k)
+                done += k
+            between(slice(0, n))
+            return
+        steps0 = self.steps
+        blocks = -(-n // size)  # of nearly equal size, none larger than size
+        for j in range(blocks):
+            rows = slice(j * n // blocks, (j + 1) * n // blocks)
+            self.steps = steps0
+            done = 0
+            while done < n_steps:
+                between(rows)
+                k = min(every, n_steps - done)
+                part = self._rows(rows)
+                part.step(k)
+                self._take_rows(rows, part)
+                done += k
+            between(rows)
+        self.steps = steps0 + n_steps
+        self._state = None
+        self._enu_stale = True
+
+    def _rows(self, rows: slice) -> FlightSim:
+        """A FlightSim of aircraft ``rows`` only (a slice of step 1): every per-aircraft
+        array a view of its rows here, every per-aircraft record (FDM state, integrators,
+        commands) those rows of it, the FDMs those of :attr:`bank`."""
+        n = self.n_aircraft
+        part = object.__new__(FlightSim)
+        d = part.__dict__
+        for name, value in self.__dict__.items():
+            if isinstance(value, np.ndarray) and value.ndim and len(value) == n:
+                d[name] = value[rows]
+            elif name in _ROW_RECORDS and value is not None:
+                d[name] = replace(value, **{
+                    f.name: getattr(value, f.name)[rows] for f in fields(value)
+                    if len(getattr(value, f.name)) == n
+                })  # fmt: skip
+            else:
+                d[name] = value
+        part.n_aircraft = len(range(n)[rows])
+        part.bank = self.bank.rows(rows)  # type: ignore[assignment]
+        part._state = None
+        return part
+
+    def _take_rows(self, rows: slice, part: FlightSim) -> None:
+        """Write what ``part`` (:meth:`_rows` of ``rows``) flew back into those rows here."""
+        n = self.n_aircraft
+        for name, mine in list(self.__dict__.items()):
+            theirs = part.__dict__[name]
+            if isinstance(mine, np.ndarray) and mine.ndim and len(mine) == n:
+                if not np.may_share_memory(theirs, mine):  # a new array: not flown in place
+                    self.__dict__[name] = mine = _writable(mine)
+                    mine[rows] = theirs
+            elif name in _ROW_RECORDS and theirs is not None:
+                if mine is None:  # the first step made it: every block fills its rows
+                    mine = replace(theirs, **{
+                        f.name: np.empty((n, *getattr(theirs, f.name).shape[1:]),
+                                         dtype=getattr(theirs, f.name).dtype)
+                        for f in fields(theirs) if len(getattr(theirs, f.name)) == part.n_aircraft
+                    })  # fmt: skip
+                else:
+                    mine = replace(mine, **{
+                        f.name: _writable(getattr(mine, f.name)) for f in fields(mine)
+                        if len(getattr(mine, f.name)) == n
+                    })  # fmt: skip
+                for f in fields(mine):
+                    col = getattr(mine, f.name)
+                    if len(col) == n:
+                        col[rows] = getattr(theirs, f.name)
+                self.__dict__[name] = mine
+        self.steps = part.steps
+        self._state = None
         self._enu_stale = True
 
     def _detect_crashes(self, prev: FdmState) -> None:
@@ -643,16 +778,35 @@ class FlightSim:
         self._fdm = self.bank.read()
         self._enu_stale = True
 
-    def invalidate(self) -> None:
-        """Make the next step recompute the navigation commands (after a setpoint change)."""
-        self._cmd = None
+    def _navigate_early(self, due: NDArray[np.bool_]) -> None:
+        """Navigation for the aircraft of ``due`` only, between navigation steps (a setpoint
+        came for them): computed for every row, kept for those. Every other aircraft keeps
+        its commands and its navigation state, so an aircraft flies what it would fly alone
+        (or in any other FlightSim)."""
+        keep = ~due
+        cmd, integ, hd = self._cmd, self.integ, self.height_demand
+        assert cmd is not None  # a step ran navigation for every row before
+        before = (self.airspeed_cmd_mps, self._pitch_at_max, self._pitch_at_min,
+                  self._nav_time_s)  # fmt: skip
+        new = self._commands()
+        self._cmd = _where_rows(keep, cmd, new)
+        self.integ = replace(self.integ, climb=np.where(keep, integ.climb, self.integ.climb))
+        self.height_demand = _where_rows(keep, hd, self.height_demand)
+        self.airspeed_cmd_mps, self._pitch_at_max, self._pitch_at_min, self._nav_time_s = (
+            np.where(keep, old, now)
+            for old, now in zip(
+                before,
+                (self.airspeed_cmd_mps, self._pitch_at_max, self._pitch_at_min,
+                 self._nav_time_s),
+                strict=True,
+            )
+        )  # fmt: skip
 
     @property
     def navigation_due(self) -> bool:
-        """Whether the next step runs navigation for every aircraft: every ``nav_divider``
-        steps, and sooner after a setpoint change on any aircraft (which shortens everyone's
-        navigation step, ``dt_nav``: the one way aircraft of one FlightSim affect each other)."""
-        return self._cmd is None or self.steps % self.nav_divider == 0
+        """Whether the next step runs navigation for some aircraft: for all every
+        ``nav_divider`` steps, and for an aircraft sooner after a setpoint change on it."""
+        return self.steps % self.nav_divider == 0 or bool(self._nav_due.any())
 
     def pos_enu_m(self) -> FloatArray:
         """Positions ``(n, 3)`` ENU about home, m (a view: do not modify)."""

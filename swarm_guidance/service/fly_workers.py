@@ -19,13 +19,10 @@ children fly to; and within ``ClosedLoop.run`` a period starts as soon as the ti
 its last datagram (``AircraftWorkers.start``), while the tick finishes its record.
 
 Aircraft ``k..m`` of a small :class:`~flight_sim.sim.FlightSim` compute what they compute in
-the swarm's: each has its own JSBSim FDM and its own rows of every array, and nothing draws
-random numbers, but for one coupling: a setpoint on any aircraft makes the next step run
-navigation for all of them (``FlightSim.navigation_due``), with a shorter navigation step.
-The groups therefore agree, before each batch of ``io_divider`` steps (the setpoints come
-in between batches), over a socket between every two children, whether navigation runs
-(:meth:`AircraftGroup.agree`); a batch that starts on a navigation step runs it anyway and
-there is nothing to agree.
+the swarm's: each has its own JSBSim FDM and its own rows of every array, nothing draws random
+numbers, and a setpoint makes navigation run early for its own aircraft only
+(:meth:`FlightSim.step_blocks`, which also flies a large group block by block on the same
+grounds).
 
 A child ignores SIGINT (the parent, in the same process group, handles Ctrl-C and closes
 it) and ends when its command pipe closes, so it dies with its parent however that ends.
@@ -82,34 +79,29 @@ class AircraftProcessError(SwarmGuidanceError, RuntimeError):
     """An aircraft worker process failed, died or did not answer in time."""
 
 
-class PeerGone(AircraftProcessError):
-    """A group lost its link to another group: that one failed or died (a consequence, not
-    the cause, which :meth:`AircraftWorkers.advance` looks for before it reports this)."""
-
-
 class AircraftGroup:
     """Aircraft of a flown run and their endpoints, serviced as flight-sim services them.
 
     ``cut`` arguments are indices into this group's aircraft whose service link is cut.
-    ``peers``: a socket to each other group of the swarm (none in-process), through which the
-    groups agree before each batch of steps whether navigation runs (:meth:`agree`).
     """
 
-    def __init__(self, sim: FlightSim, runner: SwarmRunner,
-                 peers: Sequence[socket.socket] = ()) -> None:  # fmt: skip
+    def __init__(self, sim: FlightSim, runner: SwarmRunner) -> None:
         self.sim = sim
         self.runner = runner
-        self.peers = list(peers)
-        self._poller: tuple[list[MavlinkEndpoint], select.poll] | None = None
+        self._pollers: dict[tuple[int, int], tuple[list[MavlinkEndpoint], select.poll]] = {}
 
-    def io(self, cut: set[int] | frozenset[int]) -> None:
+    def io(self, cut: set[int] | frozenset[int], rows: slice | None = None) -> None:
         """flight-sim's socket service (read, autopilot logic, telemetry), but datagrams to and
         from an aircraft whose link is cut are read and thrown away. A cut is the service's
-        link only: an aircraft's ground-station link (``runner.gcs_endpoints``) stays up."""
+        link only: an aircraft's ground-station link (``runner.gcs_endpoints``) stays up.
+        ``rows``: those aircraft only (a slice of step 1; all by default)."""
         now = self.sim.time_s
         r = self.runner
-        ready = self.ready()
-        for i, ep in enumerate(r.endpoints):
+        lo, hi = (0, len(r.endpoints)) if rows is None else (rows.start, rows.stop)
+        eps = r.endpoints[lo:hi]
+        gcs = r.gcs_endpoints[lo:hi]
+        ready = self.ready(lo, hi)
+        for i, ep in enumerate(eps, lo):
             if ep.fileno() not in ready:
                 continue
             if i in cut:
@@ -118,71 +110,36 @@ class AircraftGroup:
                         pass
             else:
                 ep.poll(now)
-        for ep in r.gcs_endpoints:
+        for ep in gcs:
             if ep.fileno() in ready:
                 ep.poll(now)
-        for ap in r.autopilots:
+        for ap in r.autopilots[lo:hi]:
             ap.tick(now)
-        live = [ep for i, ep in enumerate(r.endpoints) if i not in cut]
-        for ep in live + r.gcs_endpoints:
+        live = [ep for i, ep in enumerate(eps, lo) if i not in cut]
+        for ep in live + gcs:
             ep.tick(now)
             ep.send_due(now)
 
-    def ready(self) -> set[int]:
-        """File descriptors of the aircraft's sockets with datagrams waiting (loopback
-        delivers a datagram as it is sent): only those are read."""
-        eps = self.runner.endpoints + self.runner.gcs_endpoints
-        if self._poller is None or self._poller[0] != eps:
+    def ready(self, lo: int = 0, hi: int | None = None) -> set[int]:
+        """File descriptors of aircraft ``lo .. hi - 1``'s sockets with datagrams waiting
+        (loopback delivers a datagram as it is sent): only those are read."""
+        r = self.runner
+        hi = len(r.endpoints) if hi is None else hi
+        eps = r.endpoints[lo:hi] + r.gcs_endpoints[lo:hi]
+        poller = self._pollers.get((lo, hi))
+        if poller is None or poller[0] != eps:
             p = select.poll()
             for ep in eps:
                 p.register(ep.fileno(), select.POLLIN)
-            self._poller = (eps, p)
-        return {fd for fd, _ in self._poller[1].poll(0)}
+            self._pollers[(lo, hi)] = poller = (eps, p)
+        return {fd for fd, _ in poller[1].poll(0)}
 
     def advance(self, steps: int, cut: set[int] | frozenset[int]) -> None:
         """Fly ``steps`` FDM steps, the endpoints serviced every ``io_divider`` steps and at
-        the end."""
-        div = self.runner.config.io_divider
-        done = 0
-        while done < steps:
-            self.io(cut)
-            self.agree()
-            k = min(div, steps - done)
-            self.sim.step(k)
-            done += k
-        self.io(cut)
-
-    def agree(self) -> None:
-        """Navigation runs at the next step in every group if it is due in any: one FlightSim
-        of the whole swarm runs it for every aircraft after a setpoint on any of them
-        (:attr:`FlightSim.navigation_due`), so groups that agree compute what it computes.
-        Nothing to agree at a step where it runs anyway. Raises AircraftProcessError if a
-        peer is gone."""
-        sim = self.sim
-        if not self.peers or sim.steps % sim.nav_divider == 0:
-            return
-        mine = sim.navigation_due
-        due = mine
-        try:
-            for p in self.peers:
-                p.sendall(b"\x01" if mine else b"\x00")
-            for p in self.peers:
-                got = p.recv(1)
-                if not got:
-                    raise ConnectionResetError
-                due = due or got == b"\x01"
-        except OSError as e:  # not the command pipe's: this child goes on to report it
-            raise PeerGone("another aircraft worker closed its link to this one") from e
-        if due and not mine:
-            sim.invalidate()
-
-    def close_peers(self) -> None:
-        """Close the links to the other groups (they then fail at their next agreement
-        instead of waiting for this one)."""
-        for p in self.peers:
-            with contextlib.suppress(OSError):
-                p.close()
-        self.peers = []
+        the end; with many aircraft, block after block (:meth:`FlightSim.step_blocks`), each
+        block's endpoints serviced at its own steps."""
+        self.sim.step_blocks(steps, self.runner.config.io_divider,
+                             lambda rows: self.io(cut, rows))  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -218,7 +175,7 @@ def start_rows(start: RingStart, first: int, n: int) -> RingStart:
                              for f in fields(start)})  # fmt: skip
 
 
-def build_group(spec: GroupSpec, peers: Sequence[socket.socket] = ()) -> AircraftGroup:
+def build_group(spec: GroupSpec) -> AircraftGroup:
     """The group's FlightSim and runner, placed on their start, as ClosedLoop builds the whole
     swarm's: aircraft ``first + j`` has its port, ground-station port and system id."""
     from flight_sim.runner import SwarmRunner
@@ -239,10 +196,10 @@ def build_group(spec: GroupSpec, peers: Sequence[socket.socket] = ()) -> Aircraf
     except BaseException:
         runner.close()
         raise
-    return AircraftGroup(sim, runner, peers)
+    return AircraftGroup(sim, runner)
 
 
-def serve(conn: Connection, peers: Sequence[socket.socket] = ()) -> None:
+def serve(conn: Connection) -> None:
     """A child's loop: build the group the first message describes, then answer commands
     until "close" or the pipe closes.
 
@@ -252,7 +209,7 @@ def serve(conn: Connection, peers: Sequence[socket.socket] = ()) -> None:
     """
     try:
         spec: GroupSpec = conn.recv()
-        group = build_group(spec, peers)
+        group = build_group(spec)
     except EOFError:
         return
     except Exception:
@@ -279,14 +236,9 @@ def serve(conn: Connection, peers: Sequence[socket.socket] = ()) -> None:
                     conn.send(("error", f"unknown command {cmd[0]!r}"))
             except (BrokenPipeError, ConnectionResetError):
                 return
-            except PeerGone as e:  # another group's failure: it reports its own
-                group.close_peers()
-                conn.send(("peer", str(e)))
             except Exception:
-                group.close_peers()  # the flight cannot go on: nobody waits for this group
                 conn.send(("error", traceback.format_exc()))
     finally:
-        group.close_peers()
         group.runner.close()
     conn.send(("closed",))
 
@@ -319,23 +271,12 @@ class AircraftWorkers:
         self.dt_s = 0.0
         #: A child failed or died: the flight cannot go on (nor release its aircraft).
         self.failed = False
-        # a link between every two groups, for their agreement on navigation steps
-        links: dict[int, list[socket.socket]] = {j: [] for j in range(len(specs))}
         try:
-            for j in range(len(specs)):
-                for k in range(j + 1, len(specs)):
-                    a, b = socket.socketpair()
-                    links[j].append(a)
-                    links[k].append(b)
-            for j, spec in enumerate(specs):
-                self._workers.append(self._spawn(spec, links[j]))
+            for spec in specs:
+                self._workers.append(self._spawn(spec))
         except BaseException:
             self.close()
             raise
-        finally:
-            for socks in links.values():
-                for sock in socks:
-                    sock.close()
         #: Sockets served while waiting on the children (:meth:`serve_while_waiting`).
         self._selector: selectors.BaseSelector | None = None
         self._serve: Callable[[list[int]], None] | None = None
@@ -382,9 +323,9 @@ class AircraftWorkers:
                 return False
 
     @staticmethod
-    def _spawn(spec: GroupSpec, peers: Sequence[socket.socket]) -> _Worker:
+    def _spawn(spec: GroupSpec) -> _Worker:
         ours, theirs = socket.socketpair()
-        fds = [theirs.fileno(), *(p.fileno() for p in peers)]
+        fds = [theirs.fileno()]
         try:
             proc = subprocess.Popen(
                 [sys.executable, "-m", "swarm_guidance.service.fly_workers", *map(str, fds)],
@@ -439,8 +380,6 @@ class AircraftWorkers:
             w.pending -= 1
             if msg[0] == "error":
                 raise AircraftProcessError(f"{w.name} failed:\n{msg[1]}")
-            if msg[0] == "peer":
-                raise PeerGone(f"{w.name} stopped: {msg[1]}")
             if w.pending <= 0:
                 if msg[0] != kind:
                     raise AircraftProcessError(f"{w.name} answered {msg[0]!r}, not {kind!r}")
@@ -465,8 +404,8 @@ class AircraftWorkers:
         except (AircraftProcessError, OSError) as e:
             self._failed(e)
         except BaseException:
-            # interrupted (Ctrl-C) with the command sent to some children only: they wait on
-            # the others at their next agreement, so the flight cannot go on
+            # interrupted (Ctrl-C) with the command sent to some children only: they would
+            # fly on from different times, so the flight cannot go on
             if 0 < sent < len(self._workers):
                 self.failed = True
             raise
@@ -489,9 +428,8 @@ class AircraftWorkers:
 
     def _culprit(self) -> AircraftProcessError | None:
         """After a failed advance, the child that caused it, if it can be told within a
-        second: one that died (its sockets close a moment before it can be waited for, so
-        the others may complain first), or one that reported an error of its own rather than
-        a peer's loss (:class:`PeerGone`)."""
+        second: one that died (its pipe closes a moment before it can be waited for), or one
+        that reported an error."""
         deadline = time.monotonic() + 1.0
         while True:
             for w in self._workers:
@@ -579,9 +517,8 @@ def _main(argv: list[str]) -> int:
     # Ctrl-C reaches the whole process group: the parent handles it and closes us.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     conn = Connection(int(argv[0]))
-    peers = [socket.socket(fileno=int(fd)) for fd in argv[1:]]
     with contextlib.suppress(BrokenPipeError, ConnectionResetError):
-        serve(conn, peers)
+        serve(conn)
     return 0
 
 

@@ -290,3 +290,101 @@ def test_stepping_and_reading_in_one_pass_gives_the_states_of_stepping_then_read
         for name in FIELDS:
             assert np.array_equal(getattr(got, name), getattr(want, name)), name
             assert getattr(got, name).flags.c_contiguous
+
+
+def _ring(n: int, block: int) -> FlightSim:
+    """``n`` aircraft on a ring of 300 m at 100 m (aircraft 5 at 25 m), flown in blocks of
+    ``block``."""
+    sim = FlightSim(n)
+    sim.block_aircraft = block
+    ang = np.linspace(0.0, 2.0 * np.pi, n, endpoint=False)
+    alt = np.full(n, 100.0)
+    alt[5:6] = 25.0
+    sim.place(np.column_stack([300.0 * np.cos(ang), 300.0 * np.sin(ang), alt]), ang)
+    return sim
+
+
+def _setpoints(sim: FlightSim, seen: list[tuple[int, int, float]]):
+    """``between`` of :meth:`FlightSim.step_blocks`: every kind of setpoint, each aircraft at
+    its own steps (navigation steps and the steps between), aircraft 5 flown into the ground;
+    records what each aircraft's endpoint would read."""
+
+    def between(rows: slice) -> None:
+        blocks.add((rows.start, rows.stop))
+        st = sim.state()
+        for i in range(rows.start, rows.stop):
+            k = (7 * i + sim.steps) % 23
+            if i == 5 and sim.steps == 12:
+                sim.set_pitch(5, np.radians(-25.0))
+                sim.set_throttle(5, 1.0)
+            elif i == 5:
+                pass
+            elif k == 0:
+                sim.set_altitude(i, 100.0 + (i % 5) * 10.0)
+            elif k == 5:
+                sim.set_bank(i, 0.3 * ((i % 3) - 1))
+            elif k == 9:
+                sim.set_course(i, float((0.7 * i) % 6.0) - 3.0)
+            elif k == 13:
+                sim.set_airspeed(i, 16.0 + (i % 4), 0.5 if i % 2 else 0.0)
+            elif k == 17:
+                sim.set_orbit(i, [0.0, 0.0], 200.0 + i, -1.0 if i % 2 else 1.0)
+            elif k == 19:
+                sim.set_pitch(i, 0.05)
+            elif k == 21:
+                sim.set_climb_rate(i, 1.0)
+            seen.append((i, sim.steps, float(st.pos_enu_m[i, 2])))
+            assert st.time_s == sim.time_s
+
+    blocks: set[tuple[int, int]] = set()
+    between.blocks = blocks  # type: ignore[attr-defined]
+    return between
+
+
+def test_blocks_fly_what_the_whole_swarm_flies_bit_for_bit() -> None:
+    """70 aircraft in blocks of at most 32 (three, of 23 and 24) against all at once,
+    setpoints of every kind between batches and one crash: every aircraft's every state,
+    what each saw between batches, and the commands are the same bits."""
+    whole, blocks = _ring(70, 70), _ring(70, 32)
+    seen_whole: list[tuple[int, int, float]] = []
+    seen_blocks: list[tuple[int, int, float]] = []
+    go_whole, go_blocks = _setpoints(whole, seen_whole), _setpoints(blocks, seen_blocks)
+    for _ in range(100):  # 5 s in periods of 6 steps, the endpoints every 2
+        whole.step_blocks(6, 2, go_whole)
+        blocks.step_blocks(6, 2, go_blocks)
+    assert go_whole.blocks == {(0, 70)}  # type: ignore[attr-defined]
+    assert go_blocks.blocks == {(0, 23), (23, 46), (46, 70)}  # type: ignore[attr-defined]
+    assert whole.crashed.tolist() == blocks.crashed.tolist()
+    assert whole.crashed[5]
+    assert whole.crashed.sum() == 1
+    assert sorted(seen_whole) == sorted(seen_blocks)
+    assert len(seen_whole) == 70 * 4 * 100
+    a, b = whole.state(), blocks.state()
+    assert a.time_s == b.time_s == pytest.approx(5.0)
+    for name in ("pos_enu_m", "vel_enu_mps", "lat_deg", "roll_rad", "pitch_rad", "yaw_rad",
+                 "p_rps", "airspeed_mps", "throttle"):  # fmt: skip
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert np.array_equal(whole.surfaces, blocks.surfaces)
+    for got, want in zip(blocks.attitude_command(), whole.attitude_command(), strict=True):
+        assert np.array_equal(got, want)
+    # the setpoints were taken: the aircraft are in every lateral, vertical and speed mode set
+    assert set(blocks.lateral_mode.tolist()) == {0, 1, 2}  # bank, course, orbit
+    assert set(blocks.vertical_mode.tolist()) == {0, 1, 2}  # pitch, altitude, climb
+    assert set(blocks.speed_mode.tolist()) == {0, 1}  # throttle, airspeed
+
+
+def test_a_setpoint_between_navigation_steps_changes_no_other_aircraft() -> None:
+    """An aircraft given a setpoint between navigation steps runs its navigation early; the
+    others fly what they fly without it, bit for bit."""
+    a, b = _ring(6, 6), _ring(6, 6)
+    a.step(2)
+    b.step(2)  # step 2: not a navigation step (every 3)
+    a.set_altitude(0, 130.0)
+    assert a.navigation_due
+    assert not b.navigation_due
+    a.step(240)
+    b.step(240)
+    sa, sb = a.state(), b.state()
+    assert sa.pos_enu_m[0, 2] - sb.pos_enu_m[0, 2] > 1.0
+    assert np.array_equal(sa.pos_enu_m[1:], sb.pos_enu_m[1:])
+    assert np.array_equal(sa.airspeed_mps[1:], sb.airspeed_mps[1:])

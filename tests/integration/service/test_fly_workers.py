@@ -86,6 +86,27 @@ def test_aircraft_in_worker_processes_give_the_same_records(name, processes, gcs
     assert differences(here.recorder.rows[:3], there.recorder.rows[1:4]) != []  # it can see
 
 
+def test_aircraft_flown_in_blocks_give_the_same_records(monkeypatch):
+    """The aircraft in-process flown in blocks of one (FlightSim.step_blocks: each aircraft
+    flies the whole period, its endpoints serviced between its batches, before the next
+    starts), with ground-station links and a link cut, against all in turn: the same
+    trajectories, aircraft states and records, bit for bit."""
+    import flight_sim.sim
+
+    whole, whole_states = _flight("3d-run1.toml", 0, 24760, gcs_port=24765)
+    monkeypatch.setattr(flight_sim.sim, "BLOCK_AIRCRAFT", 1)
+    blocks, block_states = _flight("3d-run1.toml", 0, 24760, gcs_port=24765)
+    assert whole.ticks == blocks.ticks == 100
+    assert whole.active.any()
+    for f in fields(whole.trajectory):
+        _same(getattr(whole.trajectory, f.name), getattr(blocks.trajectory, f.name), f.name)
+    _same(whole.active, blocks.active, "active")
+    for s0, s1 in zip(whole_states, block_states, strict=True):
+        for f in fields(s0):
+            _same(getattr(s0, f.name), getattr(s1, f.name), f.name)
+    assert differences(whole.recorder.rows, blocks.recorder.rows) == []
+
+
 @pytest.mark.parametrize("observer", [False, True])
 def test_the_next_period_starts_at_the_ticks_last_send_and_changes_nothing(observer):
     """With nothing to run between ticks but an observer (``on_record``, as the fly command's
@@ -244,10 +265,9 @@ def test_a_child_that_dies_is_reported_and_the_others_are_closed():
     assert _wait_gone(pids) == []
 
 
-def test_a_child_that_fails_is_named_not_the_peer_that_lost_it():
-    """The second child fails on its command (a step count that is not a number); the first,
-    waiting on it to agree on navigation, loses its link and answers first: the error names
-    the failed child and carries its traceback."""
+def test_a_child_that_fails_is_named_with_its_traceback():
+    """The second child fails on its command (a step count that is not a number) while the
+    first flies its steps: the error names the failed child and carries its traceback."""
     sc = load_scenario(THESIS / "2d-run1.toml")
     loop = ClosedLoop(sc, FlyOptions(base_port=27760, tlog=False, aircraft_processes=2))
     pids = loop.aircraft_pids
@@ -356,40 +376,32 @@ def _sims(n_groups):
     return out
 
 
-@pytest.mark.parametrize("agree", [False, True])
-def test_groups_agree_on_navigation_steps_as_one_flightsim_runs_them(agree):
-    """A setpoint on one aircraft between navigation steps makes a FlightSim run navigation
-    for all its aircraft at the next step: the coupling between aircraft of one FlightSim.
-    Groups that agree before every step (AircraftGroup.agree) fly what the whole swarm's
-    FlightSim flies, bit for bit; groups that do not, do not."""
-    import socket
-    import threading
-
+def test_groups_fly_what_one_flightsim_flies_after_a_setpoint_between_navigation_steps():
+    """A setpoint on one aircraft between navigation steps makes navigation run early for
+    that aircraft only: groups of the swarm's aircraft, each its own FlightSim, fly what the
+    whole swarm's FlightSim flies, bit for bit, the aircraft that got the setpoint and the
+    others. (Before, such a setpoint ran navigation early for every aircraft of its
+    FlightSim, and the groups had to agree on it.)"""
     from swarm_guidance.service.fly_workers import AircraftGroup
 
     whole, *parts = _sims(2)
-    a, b = socket.socketpair()
-    peers = [[a], [b]] if agree else [[], []]
-    groups = [AircraftGroup(sim, _NoLinks(), p) for sim, p in zip(parts, peers, strict=True)]
+    groups = [AircraftGroup(sim, _NoLinks()) for sim in parts]
     one = AircraftGroup(whole, _NoLinks())
 
     def both(steps):
-        threads = [threading.Thread(target=g.advance, args=(steps, set()), daemon=True)
-                   for g in groups]  # fmt: skip
-        for th in threads:
-            th.start()
+        for g in groups:
+            g.advance(steps, set())
         one.advance(steps, set())
-        for th in threads:
-            th.join(30.0)
-            assert not th.is_alive(), "the groups did not finish their steps (deadlock)"
 
     both(2)  # step 2: no navigation step
     whole.set_altitude(0, 130.0)
     parts[0].set_altitude(0, 130.0)  # aircraft 0, in the first group only
+    assert whole.navigation_due
+    assert parts[0].navigation_due
+    assert not parts[1].navigation_due
     both(240)
-    a.close()
-    b.close()
     st = whole.state()
-    second = parts[1].state()  # aircraft 3..5, which got no setpoint
-    assert np.array_equal(st.pos_enu_m[3:], second.pos_enu_m) is agree
+    assert st.pos_enu_m[0, 2] - st.pos_enu_m[1, 2] > 1.0  # the setpoint is being flown
     assert np.array_equal(st.pos_enu_m[:3], parts[0].state().pos_enu_m)
+    assert np.array_equal(st.pos_enu_m[3:], parts[1].state().pos_enu_m)
+    assert np.array_equal(st.airspeed_mps[3:], parts[1].state().airspeed_mps)
