@@ -669,9 +669,10 @@ class FlightSim:
 
         What each aircraft flies does not depend on the blocks: aircraft share nothing but
         the regular navigation steps, which come for all at the same steps, and a setpoint
-        runs navigation early for its own aircraft only. With a hundred aircraft or more the
-        blocks keep each FDM's memory in the cache across its steps (docs/speed.md, round
-        seven)."""
+        runs navigation early for its own aircraft only. (What ``between`` changes for every
+        aircraft at once, the wind or the gains, reaches each block at its own time.) With a
+        hundred aircraft or more the blocks keep each FDM's memory in the cache across its
+        steps (docs/speed.md, round seven)."""
         n, size = self.n_aircraft, max(int(self.block_aircraft), 1)
         if n <= 2 * size:  # a few dozen run as fast all in turn, without the blocks' overhead
             done = 0
@@ -734,10 +735,13 @@ class FlightSim:
             elif name in _ROW_RECORDS and theirs is not None:
                 if mine is None:  # the first step made it: every block fills its rows
                     mine = replace(theirs, **{
-                        f.name: np.empty((n, *getattr(theirs, f.name).shape[1:]),
+                        f.name: np.zeros((n, *getattr(theirs, f.name).shape[1:]),
                                          dtype=getattr(theirs, f.name).dtype)
                         for f in fields(theirs) if len(getattr(theirs, f.name)) == part.n_aircraft
                     })  # fmt: skip
+                    if name == "_cmd":  # blocks yet to fly track what they fly now, as before
+                        mine.roll_rad[:] = self._fdm.roll_rad
+                        mine.pitch_rad[:] = self._fdm.pitch_rad
                 else:
                     mine = replace(mine, **{
                         f.name: _writable(getattr(mine, f.name)) for f in fields(mine)

@@ -304,10 +304,10 @@ def _ring(n: int, block: int) -> FlightSim:
     return sim
 
 
-def _setpoints(sim: FlightSim, seen: list[tuple[int, int, float]]):
+def _setpoints(sim: FlightSim, seen: list[tuple[int, int, float, float, float]]):
     """``between`` of :meth:`FlightSim.step_blocks`: every kind of setpoint, each aircraft at
     its own steps (navigation steps and the steps between), aircraft 5 flown into the ground;
-    records what each aircraft's endpoint would read."""
+    records what each aircraft's endpoint would read (altitude, attitude commands)."""
 
     def between(rows: slice) -> None:
         blocks.add((rows.start, rows.stop))
@@ -333,7 +333,9 @@ def _setpoints(sim: FlightSim, seen: list[tuple[int, int, float]]):
                 sim.set_pitch(i, 0.05)
             elif k == 21:
                 sim.set_climb_rate(i, 1.0)
-            seen.append((i, sim.steps, float(st.pos_enu_m[i, 2])))
+            roll, pitch = sim.attitude_command()
+            seen.append((i, sim.steps, float(st.pos_enu_m[i, 2]), float(roll[i]),
+                         float(pitch[i])))  # fmt: skip
             assert st.time_s == sim.time_s
 
     blocks: set[tuple[int, int]] = set()
@@ -346,8 +348,8 @@ def test_blocks_fly_what_the_whole_swarm_flies_bit_for_bit() -> None:
     setpoints of every kind between batches and one crash: every aircraft's every state,
     what each saw between batches, and the commands are the same bits."""
     whole, blocks = _ring(70, 70), _ring(70, 32)
-    seen_whole: list[tuple[int, int, float]] = []
-    seen_blocks: list[tuple[int, int, float]] = []
+    seen_whole: list[tuple[int, int, float, float, float]] = []
+    seen_blocks: list[tuple[int, int, float, float, float]] = []
     go_whole, go_blocks = _setpoints(whole, seen_whole), _setpoints(blocks, seen_blocks)
     for _ in range(100):  # 5 s in periods of 6 steps, the endpoints every 2
         whole.step_blocks(6, 2, go_whole)
