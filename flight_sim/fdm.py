@@ -287,6 +287,11 @@ class FdmBank:
             throttle(t)
             run()
             take(map(operator.call, getters))
+        return self._state_of(values, first, stop)
+
+    def _state_of(self, values: list[float], first: int, stop: int) -> FdmState:
+        """The FdmState of aircraft ``first .. stop - 1`` from their properties read in
+        :data:`_READ` order, aircraft by aircraft (frozen ones as frozen)."""
         out = np.array(values, dtype=np.float64).reshape(stop - first, len(_READ))
         out *= self._scale
         for i, row in self._frozen.items():
@@ -311,12 +316,7 @@ class FdmBank:
         if rows is not None:
             first, stop = rows.indices(self.n_aircraft)[:2]
             vals = [get() for getters in self._getters[first:stop] for get in getters]
-            out = np.array(vals, dtype=np.float64).reshape(stop - first, len(_READ))
-            out *= self._scale
-            for i, row in self._frozen.items():
-                if first <= i < stop:
-                    out[i - first] = row
-            return FdmState(*out.T.copy())
+            return self._state_of(vals, first, stop)
         cols = np.array([get() for get in self._getters_flat], dtype=np.float64).reshape(
             len(_READ), len(self._getters)
         )

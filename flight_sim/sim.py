@@ -131,11 +131,6 @@ _ROW_RECORDS = frozenset({"_fdm", "integ", "height_demand", "_cmd"})
 """FlightSim's attributes that are dataclasses of per-aircraft arrays."""
 
 
-def _writable(a: np.ndarray) -> np.ndarray:
-    """``a``, or a copy of it where it cannot be written."""
-    return a if a.flags.writeable else a.copy()
-
-
 def _finite(name: str, value: ArrayLike) -> FloatArray:
     arr = np.asarray(value, dtype=np.float64)
     if not np.all(np.isfinite(arr)):
@@ -209,7 +204,7 @@ class FlightSim:
         self._pos_enu = np.zeros((n, 3))
         self._enu_frame = LocalFrame(self.home)
         self._enu_stale = True
-        self._cmd: AttitudeCommand | None = None
+        self._cmd = self._holding()
         # rows whose next step runs navigation although it is not a navigation step (a
         # setpoint came), and when each row's navigation last ran
         self._nav_due = np.ones(n, dtype=bool)
@@ -299,7 +294,7 @@ class FlightSim:
         self._fdm = self.bank.read()
         self._v_prev = self._fdm.airspeed_mps.copy()
         self._v_rate = np.zeros(n)
-        self._cmd = None
+        self._cmd = self._holding()
         self._nav_due[:] = True
         self._state = None
         self._update_enu()
@@ -632,7 +627,7 @@ class FlightSim:
         alpha = self.dt_s / (self.dt_s + 0.1)  # 0.1 s low-pass of the airspeed rate
         for _ in range(n_steps):
             due = self._nav_due
-            if self._cmd is None or self.steps % self.nav_divider == 0 or due.all():
+            if self.steps % self.nav_divider == 0 or due.all():
                 self._update_enu()
                 self._cmd = self._commands()
                 due[:] = False
@@ -642,10 +637,8 @@ class FlightSim:
                 due[:] = False
             if self._gain_vector[0] is not self.gains:
                 self._gain_vector = (self.gains, control_compiled.gain_vector(self.gains))
-            cmd = self._cmd
-            assert cmd is not None  # navigation ran above at the first step
             self._surfaces, self.integ = control_compiled.inner_loop(
-                self._measured(), cmd, self.integ, self._gain_vector[1], self.dt_s
+                self._measured(), self._cmd, self.integ, self._gain_vector[1], self.dt_s
             )
             forced = np.isfinite(self.rudder_override)
             if forced.any():
@@ -684,6 +677,8 @@ class FlightSim:
             between(slice(0, n))
             return
         steps0 = self.steps
+        if self._enu_stale:  # from here on each block's write-back keeps its rows' positions
+            self._update_enu()
         blocks = -(-n // size)  # of nearly equal size, none larger than size
         for j in range(blocks):
             rows = slice(j * n // blocks, (j + 1) * n // blocks)
@@ -699,7 +694,6 @@ class FlightSim:
             between(rows)
         self.steps = steps0 + n_steps
         self._state = None
-        self._enu_stale = True
 
     def _rows(self, rows: slice) -> FlightSim:
         """A FlightSim of aircraft ``rows`` only (a slice of step 1): every per-aircraft
@@ -711,7 +705,7 @@ class FlightSim:
         for name, value in self.__dict__.items():
             if isinstance(value, np.ndarray) and value.ndim and len(value) == n:
                 d[name] = value[rows]
-            elif name in _ROW_RECORDS and value is not None:
+            elif name in _ROW_RECORDS:
                 d[name] = replace(value, **{
                     f.name: getattr(value, f.name)[rows] for f in fields(value)
                     if len(getattr(value, f.name)) == n
@@ -724,37 +718,23 @@ class FlightSim:
         return part
 
     def _take_rows(self, rows: slice, part: FlightSim) -> None:
-        """Write what ``part`` (:meth:`_rows` of ``rows``) flew back into those rows here."""
+        """Write what ``part`` (:meth:`_rows` of ``rows``) flew back into those rows here,
+        its positions in the local frame included (the other rows' are theirs already)."""
         n = self.n_aircraft
+        if part._enu_stale:
+            part._update_enu()
         for name, mine in list(self.__dict__.items()):
             theirs = part.__dict__[name]
             if isinstance(mine, np.ndarray) and mine.ndim and len(mine) == n:
                 if not np.may_share_memory(theirs, mine):  # a new array: not flown in place
-                    self.__dict__[name] = mine = _writable(mine)
                     mine[rows] = theirs
-            elif name in _ROW_RECORDS and theirs is not None:
-                if mine is None:  # the first step made it: every block fills its rows
-                    mine = replace(theirs, **{
-                        f.name: np.zeros((n, *getattr(theirs, f.name).shape[1:]),
-                                         dtype=getattr(theirs, f.name).dtype)
-                        for f in fields(theirs) if len(getattr(theirs, f.name)) == part.n_aircraft
-                    })  # fmt: skip
-                    if name == "_cmd":  # blocks yet to fly track what they fly now, as before
-                        mine.roll_rad[:] = self._fdm.roll_rad
-                        mine.pitch_rad[:] = self._fdm.pitch_rad
-                else:
-                    mine = replace(mine, **{
-                        f.name: _writable(getattr(mine, f.name)) for f in fields(mine)
-                        if len(getattr(mine, f.name)) == n
-                    })  # fmt: skip
+            elif name in _ROW_RECORDS:
                 for f in fields(mine):
                     col = getattr(mine, f.name)
                     if len(col) == n:
                         col[rows] = getattr(theirs, f.name)
-                self.__dict__[name] = mine
         self.steps = part.steps
         self._state = None
-        self._enu_stale = True
 
     def _detect_crashes(self, prev: FdmState) -> None:
         """Freeze every aircraft that hit the ground (touching it while sinking faster than
@@ -782,6 +762,15 @@ class FlightSim:
         self._fdm = self.bank.read()
         self._enu_stale = True
 
+    def _holding(self) -> AttitudeCommand:
+        """The commands before any navigation ran (every aircraft's is due at the next step):
+        the attitude flown now."""
+        n = self.n_aircraft
+        f = self._fdm
+        return AttitudeCommand(f.roll_rad.copy(), f.pitch_rad.copy(), self.airspeed_cmd_mps,
+                               np.zeros(n), self.throttle_cmd, self.speed_mode == THROTTLE,
+                               np.zeros(n))  # fmt: skip
+
     def _navigate_early(self, due: NDArray[np.bool_]) -> None:
         """Navigation for the aircraft of ``due`` only, between navigation steps (a setpoint
         came for them): computed for every row, kept for those. Every other aircraft keeps
@@ -789,22 +778,15 @@ class FlightSim:
         (or in any other FlightSim)."""
         keep = ~due
         cmd, integ, hd = self._cmd, self.integ, self.height_demand
-        assert cmd is not None  # a step ran navigation for every row before
-        before = (self.airspeed_cmd_mps, self._pitch_at_max, self._pitch_at_min,
-                  self._nav_time_s)  # fmt: skip
-        new = self._commands()
-        self._cmd = _where_rows(keep, cmd, new)
+        speed, top, bottom, t_nav = (self.airspeed_cmd_mps, self._pitch_at_max,
+                                     self._pitch_at_min, self._nav_time_s)  # fmt: skip
+        self._cmd = _where_rows(keep, cmd, self._commands())
         self.integ = replace(self.integ, climb=np.where(keep, integ.climb, self.integ.climb))
         self.height_demand = _where_rows(keep, hd, self.height_demand)
-        self.airspeed_cmd_mps, self._pitch_at_max, self._pitch_at_min, self._nav_time_s = (
-            np.where(keep, old, now)
-            for old, now in zip(
-                before,
-                (self.airspeed_cmd_mps, self._pitch_at_max, self._pitch_at_min,
-                 self._nav_time_s),
-                strict=True,
-            )
-        )  # fmt: skip
+        self.airspeed_cmd_mps = np.where(keep, speed, self.airspeed_cmd_mps)
+        self._pitch_at_max = np.where(keep, top, self._pitch_at_max)
+        self._pitch_at_min = np.where(keep, bottom, self._pitch_at_min)
+        self._nav_time_s = np.where(keep, t_nav, self._nav_time_s)
 
     @property
     def navigation_due(self) -> bool:
@@ -820,8 +802,6 @@ class FlightSim:
 
     def attitude_command(self) -> tuple[FloatArray, FloatArray]:
         """Roll and pitch the attitude loops are tracking now, rad, each ``(n,)``."""
-        if self._cmd is None:
-            return self._fdm.roll_rad.copy(), self._fdm.pitch_rad.copy()
         return self._cmd.roll_rad.copy(), self._cmd.pitch_rad.copy()
 
     @property
