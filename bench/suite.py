@@ -307,6 +307,32 @@ def case_service(n_agents: int, seconds: float = 3.0) -> Result:
     return r
 
 
+# A fixed piece of pure-Python work (about 0.2 s on the machines of docs/speed.md).
+_SPIN = "import time; t = time.perf_counter(); x = sum(range(6_000_000)); print(time.perf_counter() - t)"
+
+
+def two_process_throughput(rounds: int = 3) -> tuple[float, float]:
+    """How much two busy processes get done together, as a multiple of one alone: the same
+    fixed CPU-bound work run alone, then in two processes at once, ``rounds`` times; the
+    median of ``2 t_alone / t_slower_of_the_pair`` (2 on two free, equal cores). Also the
+    median slowdown of the slower of the pair, ``t_slower / t_alone``. On a shared host
+    the two cores of a VM need not be two free cores: this is what the fly cases in worker
+    processes can get from them."""
+
+    def run(k: int) -> list[float]:
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN], stdout=subprocess.PIPE,
+                                  text=True) for _ in range(k)]  # fmt: skip
+        return [float(p.communicate()[0]) for p in procs]
+
+    gains, slow = [], []
+    for _ in range(rounds):
+        alone = run(1)[0]
+        pair = max(run(2))
+        gains.append(2 * alone / pair)
+        slow.append(pair / alone)
+    return float(np.median(gains)), float(np.median(slow))
+
+
 def machine() -> dict[str, str]:
     """A description of the machine and software the benchmark ran on."""
     import numba
@@ -339,6 +365,10 @@ def machine() -> dict[str, str]:
         "cpu as LLVM compiles for it": binding.get_host_cpu_name(),
         "vector extensions": vector if flags else "unknown",
         "cores (os.cpu_count)": str(os.cpu_count()),
+        "two busy processes against one (work done per second; 2 on two free cores)": (
+            "{:.2f}, the slower of the pair {:.2f}x slower than alone".format(
+                *two_process_throughput())
+        ),
         "memory": mem,
         "os": f"{platform.system()} {platform.release()} {platform.machine()}",
         "python": platform.python_version(),

@@ -202,7 +202,8 @@ _INT_RANGE = np.array(
     dtype=np.float64,
 ).T.reshape(2, -1, 1)
 
-_TABLES: dict[int, tuple[Any, list[_Telemetry]]] = {}
+# Per simulator: the state the table was made of, its first and last row + 1, the rows.
+_TABLES: dict[int, tuple[Any, int, int, list[_Telemetry]]] = {}
 
 
 def _ck(value: float, lo: int, hi: int) -> int:
@@ -213,31 +214,48 @@ def _ck(value: float, lo: int, hi: int) -> int:
     return lo if r < lo else hi if r > hi else r
 
 
-def _telemetry_rows(sim: Any) -> list[_Telemetry]:
-    """Every aircraft's state (``sim.state()``) in MAVLink units, made once per simulated
-    instant for all the aircraft's endpoints: the integer fields for all aircraft at once
-    with numpy (rint rounds half to even as ``round`` does, and the products are those of
-    :func:`_ck`'s arguments), the floats as Python floats."""
+def _telemetry_row(sim: Any, index: int) -> _Telemetry:
+    """Aircraft ``index``'s state (``sim.state()``) in MAVLink units, from a table made once
+    per simulated instant for the rows whose endpoints are serviced now
+    (``sim.serviced_rows``, a block's while :meth:`FlightSim.step_blocks` services it; all
+    rows if the simulator has none, or ``index`` is not among them)."""
     st = sim.state()
     cached = _TABLES.get(id(sim))
-    if cached is not None and cached[0] is st:
-        return cached[1]
-    e, n, u = st.vel_enu_mps.T
+    if cached is not None and cached[0] is st and cached[1] <= index < cached[2]:
+        return cached[3][index - cached[1]]
+    n = len(st.lat_deg)
+    rows = getattr(sim, "serviced_rows", None)
+    lo, hi = (0, n) if rows is None else rows.indices(n)[:2]
+    if not lo <= index < hi:
+        lo, hi = 0, n
+    table = _telemetry_rows(st, lo, hi)
+    _TABLES[id(sim)] = (st, lo, hi, table)
+    return table[index - lo]
+
+
+def _telemetry_rows(st: Any, lo: int, hi: int) -> list[_Telemetry]:
+    """Aircraft ``lo .. hi - 1`` of state ``st`` in MAVLink units: the integer fields for
+    them all at once with numpy (rint rounds half to even as ``round`` does, and the
+    products are those of :func:`_ck`'s arguments), the floats as Python floats. Each
+    value is a function of its aircraft's alone, so a table of some rows holds the same
+    values as the table of all."""
+    rows = slice(lo, hi)
+    e, n, u = st.vel_enu_mps[rows].T
+    yaw, lat, lon, alt = st.yaw_rad[rows], st.lat_deg[rows], st.lon_deg[rows], st.alt_m[rows]
+    thr = st.throttle[rows]
     with np.errstate(all="ignore"):  # a diverged aircraft's non-finite values give 0
-        yaw_deg = np.degrees(st.yaw_rad) % 360.0
+        yaw_deg = np.degrees(yaw) % 360.0
         raw = np.rint(np.stack([
-            st.lat_deg * 1e7, st.lon_deg * 1e7, st.alt_m * 1000.0, st.pos_enu_m[:, 2] * 1000.0,
-            n * 100, e * 100, -u * 100, yaw_deg * 100, yaw_deg, st.throttle * 100.0,
+            lat * 1e7, lon * 1e7, alt * 1000.0, st.pos_enu_m[rows, 2] * 1000.0,
+            n * 100, e * 100, -u * 100, yaw_deg * 100, yaw_deg, thr * 100.0,
         ]))  # fmt: skip
     ints = np.minimum(np.maximum(raw, _INT_RANGE[0]), _INT_RANGE[1])
     ints[~np.isfinite(raw)] = 0.0
     floats = np.stack([
-        e, n, u, st.yaw_rad, st.roll_rad, st.pitch_rad, st.p_rps, st.q_rps, st.r_rps,
-        st.airspeed_mps, st.alt_m, st.throttle,
+        e, n, u, yaw, st.roll_rad[rows], st.pitch_rad[rows], st.p_rps[rows], st.q_rps[rows],
+        st.r_rps[rows], st.airspeed_mps[rows], alt, thr,
     ])  # fmt: skip
-    rows = list(map(_Telemetry, *ints.astype(np.int64).tolist(), *floats.tolist()))
-    _TABLES[id(sim)] = (st, rows)
-    return rows
+    return list(map(_Telemetry, *ints.astype(np.int64).tolist(), *floats.tolist()))
 
 
 class SharedMission:
@@ -657,7 +675,7 @@ class MavlinkEndpoint:
             self._send_stream(HEARTBEAT, now_s)
         due = self.schedule.due(now_s)
         if due:
-            t = _telemetry_rows(self.ap.sim)[self.ap.index]
+            t = _telemetry_row(self.ap.sim, self.ap.index)
             boot_ms = _ck(now_s * 1000.0, 0, 2**32 - 1)
             for msg_id in due:
                 self._send_stream(msg_id, now_s, t, boot_ms)
@@ -729,7 +747,7 @@ class MavlinkEndpoint:
             self.send(self.heartbeat())
             return
         if t is None:
-            t = _telemetry_rows(self.ap.sim)[self.ap.index]
+            t = _telemetry_row(self.ap.sim, self.ap.index)
         if boot_ms < 0:
             boot_ms = _ck(now_s * 1000.0, 0, 2**32 - 1)
         m = self.mav

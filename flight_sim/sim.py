@@ -212,6 +212,9 @@ class FlightSim:
         self._state: AircraftState | None = None
         self.nav_divider = 3
         self.block_aircraft = BLOCK_AIRCRAFT
+        #: The rows whose endpoints are being serviced: a block's while :meth:`step_blocks`
+        #: calls ``between`` for it, None (all) otherwise. Telemetry is made for these only.
+        self.serviced_rows: slice | None = None
         self.wind = wind or Wind()
 
     # ----------------------------------------------------------------------------- placing
@@ -680,18 +683,22 @@ class FlightSim:
         if self._enu_stale:  # from here on each block's write-back keeps its rows' positions
             self._update_enu()
         blocks = -(-n // size)  # of nearly equal size, none larger than size
-        for j in range(blocks):
-            rows = slice(j * n // blocks, (j + 1) * n // blocks)
-            self.steps = steps0
-            done = 0
-            while done < n_steps:
+        try:
+            for j in range(blocks):
+                rows = slice(j * n // blocks, (j + 1) * n // blocks)
+                self.serviced_rows = rows
+                self.steps = steps0
+                done = 0
+                while done < n_steps:
+                    between(rows)
+                    k = min(every, n_steps - done)
+                    part = self._rows(rows)
+                    part.step(k)
+                    self._take_rows(rows, part)
+                    done += k
                 between(rows)
-                k = min(every, n_steps - done)
-                part = self._rows(rows)
-                part.step(k)
-                self._take_rows(rows, part)
-                done += k
-            between(rows)
+        finally:
+            self.serviced_rows = None
         self.steps = steps0 + n_steps
         self._state = None
 

@@ -12,6 +12,7 @@ import contextlib
 import functools
 import hashlib
 import os
+import select
 import socket
 import struct
 from collections import Counter
@@ -181,6 +182,16 @@ class MavLinks:
         #: stopped short (then it is given nothing more until the poll).
         self._handled: list[int] = [0 for _ in self.conns]
         self._stopped: list[bool] = [False for _ in self.conns]
+        # One readiness check of every datagram link's socket per poll, so only links with
+        # something waiting are read: reading an empty socket costs a failed call each.
+        self._poller: Any = None
+        self._fds = [c.port.fileno() if isinstance(c, mavutil.mavudp) else -1
+                     for c in self.conns]  # fmt: skip
+        if hasattr(select, "poll") and any(fd >= 0 for fd in self._fds):
+            self._poller = select.poll()
+            for fd in self._fds:
+                if fd >= 0:
+                    self._poller.register(fd, select.POLLIN)
         self.names = list(connections)
         self.route: dict[int, int] = {}
         self.counters = LinkCounters()
@@ -193,6 +204,7 @@ class MavLinks:
         """All messages waiting on every link (decoded, good ones only), link by link, each
         link's in the order they arrived (those :meth:`prefetch` decoded first)."""
         out: list[Any] = []
+        ready = None if self._poller is None else {fd for fd, _ in self._poller.poll(0)}
         for k, conn in enumerate(self.conns):
             if isinstance(conn, mavutil.mavudp):
                 early = self._early[k]
@@ -204,7 +216,8 @@ class MavLinks:
                         self._take(k, msg, [])
                     for msg in early[done:]:
                         self._take(k, msg, out)
-                self._poll_datagrams(k, conn, out)
+                if ready is None or self._fds[k] in ready:
+                    self._poll_datagrams(k, conn, out)
             else:
                 self._poll_stream(k, conn, out)
         return out

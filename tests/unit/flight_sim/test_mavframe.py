@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from flight_sim.mavlink_endpoint import _ck, _telemetry_rows
+from flight_sim.mavlink_endpoint import _ck, _telemetry_row, _telemetry_rows
 from flight_sim.sim import AircraftState
 from mission.mavwire import frame_plan
 
@@ -81,8 +81,9 @@ def test_attitude_target_with_its_quaternion_in_line_frames_as_pymavlink(t, q, t
 
 
 class _Sim:
-    def __init__(self, state: AircraftState) -> None:
+    def __init__(self, state: AircraftState, serviced_rows: slice | None = None) -> None:
         self._state = state
+        self.serviced_rows = serviced_rows
 
     def state(self) -> AircraftState:
         return self._state
@@ -105,7 +106,7 @@ def test_the_telemetry_table_holds_the_integers_and_floats_of_each_value_taken_a
         yaw_rad=x[:, 11], p_rps=x[:, 12], q_rps=x[:, 13], r_rps=x[:, 14],
         airspeed_mps=x[:, 15], throttle=x[:, 15] / 10.0,
     )  # fmt: skip
-    rows = _telemetry_rows(_Sim(state))
+    rows = _telemetry_rows(state, 0, n)
     i32_ = 2**31 - 1
     for i in range(n):
         e, nn, u = state.vel_enu_mps[i].tolist()
@@ -127,3 +128,33 @@ def test_the_telemetry_table_holds_the_integers_and_floats_of_each_value_taken_a
                        state.q_rps[i], state.r_rps[i], state.airspeed_mps[i], alt, thr)  # fmt: skip
         np.testing.assert_array_equal(np.array(got[10:]), np.array(want_floats, dtype=float))
         assert all(type(v) is float for v in got[10:])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(2, 8).flatmap(lambda n: st.tuples(
+    arrays(np.float64, (n, 16), elements=values), st.integers(0, n - 1),
+    st.integers(1, n), st.integers(0, n - 1))))  # fmt: skip
+def test_a_table_of_the_serviced_rows_holds_what_the_table_of_all_holds(case):
+    # A block's endpoints take their rows from a table of the block only: the same
+    # integers and floats, bit for bit, as from the table of every aircraft; an aircraft
+    # outside the serviced rows gets its row all the same.
+    x, lo, length, index = case
+    n = x.shape[0]
+    hi = min(lo + length, n)
+    state = AircraftState(
+        time_s=1.0, pos_enu_m=x[:, 0:3], vel_enu_mps=x[:, 3:6], lat_deg=x[:, 6],
+        lon_deg=x[:, 7], alt_m=x[:, 8], roll_rad=x[:, 9], pitch_rad=x[:, 10],
+        yaw_rad=x[:, 11], p_rps=x[:, 12], q_rps=x[:, 13], r_rps=x[:, 14],
+        airspeed_mps=x[:, 15], throttle=x[:, 15] / 10.0,
+    )  # fmt: skip
+    every = _telemetry_rows(state, 0, n)
+    part = _telemetry_rows(state, lo, hi)
+    assert len(part) == hi - lo
+    for k, row in enumerate(part):
+        want = every[lo + k]
+        np.testing.assert_array_equal(np.array(row, dtype=float), np.array(want, dtype=float))
+        assert [type(v) for v in row] == [type(v) for v in want]
+    sim = _Sim(state, slice(lo, hi))
+    for i in (index, *range(lo, hi)):
+        np.testing.assert_array_equal(np.array(_telemetry_row(sim, i), dtype=float),
+                                      np.array(every[i], dtype=float))  # fmt: skip
