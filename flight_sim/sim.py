@@ -130,6 +130,10 @@ def _where_rows(keep: NDArray[np.bool_], old: _Rows, new: _Rows) -> _Rows:
 _ROW_RECORDS = frozenset({"_fdm", "integ", "height_demand", "_cmd"})
 """FlightSim's attributes that are dataclasses of per-aircraft arrays."""
 
+_RowLayout = tuple[tuple[str, ...], tuple[tuple[str, tuple[str, ...]], ...]]
+"""FlightSim's per-aircraft arrays by name, and its per-aircraft records by name with their
+per-aircraft fields (:meth:`FlightSim._row_layout`)."""
+
 
 def _finite(name: str, value: ArrayLike) -> FloatArray:
     arr = np.asarray(value, dtype=np.float64)
@@ -683,6 +687,7 @@ class FlightSim:
         if self._enu_stale:  # from here on each block's write-back keeps its rows' positions
             self._update_enu()
         blocks = -(-n // size)  # of nearly equal size, none larger than size
+        layout = self._row_layout()
         try:
             for j in range(blocks):
                 rows = slice(j * n // blocks, (j + 1) * n // blocks)
@@ -692,9 +697,9 @@ class FlightSim:
                 while done < n_steps:
                     between(rows)
                     k = min(every, n_steps - done)
-                    part = self._rows(rows)
+                    part = self._rows(rows, layout)
                     part.step(k)
-                    self._take_rows(rows, part)
+                    self._take_rows(rows, part, layout)
                     done += k
                 between(rows)
         finally:
@@ -702,44 +707,58 @@ class FlightSim:
         self.steps = steps0 + n_steps
         self._state = None
 
-    def _rows(self, rows: slice) -> FlightSim:
+    def _row_layout(self) -> _RowLayout:
+        """The names of the per-aircraft arrays, and of each per-aircraft record with its
+        per-aircraft fields: what :meth:`_rows` cuts out and :meth:`_take_rows` writes back
+        (looked up once per :meth:`step_blocks`; no attribute comes or goes meanwhile)."""
+        n = self.n_aircraft
+        arrays = tuple(name for name, value in self.__dict__.items()
+                       if isinstance(value, np.ndarray) and value.ndim and len(value) == n)
+        records = tuple(
+            (name, tuple(f.name for f in fields(value) if len(getattr(value, f.name)) == n))
+            for name, value in self.__dict__.items() if name in _ROW_RECORDS
+        )  # fmt: skip
+        return arrays, records
+
+    def _rows(self, rows: slice, layout: _RowLayout) -> FlightSim:
         """A FlightSim of aircraft ``rows`` only (a slice of step 1): every per-aircraft
         array a view of its rows here, every per-aircraft record (FDM state, integrators,
         commands) those rows of it, the FDMs those of :attr:`bank`."""
-        n = self.n_aircraft
+        arrays, records = layout
         part = object.__new__(FlightSim)
-        d = part.__dict__
-        for name, value in self.__dict__.items():
-            if isinstance(value, np.ndarray) and value.ndim and len(value) == n:
-                d[name] = value[rows]
-            elif name in _ROW_RECORDS:
-                d[name] = replace(value, **{
-                    f.name: getattr(value, f.name)[rows] for f in fields(value)
-                    if len(getattr(value, f.name)) == n
-                })  # fmt: skip
-            else:
-                d[name] = value
-        part.n_aircraft = len(range(n)[rows])
-        part.bank = self.bank.rows(rows)  # type: ignore[assignment]
-        part._state = None
+        d = self.__dict__.copy()
+        views = {name: d[name][rows] for name in arrays}
+        d.update(views)
+        for name, cols in records:
+            value = d[name]
+            cut = object.__new__(type(value))  # the record's fields, those rows of its arrays
+            cd = value.__dict__.copy()
+            for c in cols:
+                cd[c] = cd[c][rows]
+            cut.__dict__.update(cd)
+            d[name] = cut
+        d["n_aircraft"] = len(range(self.n_aircraft)[rows])
+        d["bank"] = self.bank.rows(rows)
+        d["_state"] = None
+        d["_row_views"] = views
+        part.__dict__.update(d)
         return part
 
-    def _take_rows(self, rows: slice, part: FlightSim) -> None:
+    def _take_rows(self, rows: slice, part: FlightSim, layout: _RowLayout) -> None:
         """Write what ``part`` (:meth:`_rows` of ``rows``) flew back into those rows here,
         its positions in the local frame included (the other rows' are theirs already)."""
-        n = self.n_aircraft
         if part._enu_stale:
             part._update_enu()
-        for name, mine in list(self.__dict__.items()):
-            theirs = part.__dict__[name]
-            if isinstance(mine, np.ndarray) and mine.ndim and len(mine) == n:
-                if not np.may_share_memory(theirs, mine):  # a new array: not flown in place
-                    mine[rows] = theirs
-            elif name in _ROW_RECORDS:
-                for f in fields(mine):
-                    col = getattr(mine, f.name)
-                    if len(col) == n:
-                        col[rows] = getattr(theirs, f.name)
+        arrays, records = layout
+        mine, theirs, views = self.__dict__, part.__dict__, part.__dict__["_row_views"]
+        for name in arrays:
+            new = theirs[name]
+            if new is not views[name]:  # a new array: not flown in place
+                mine[name][rows] = new
+        for name, cols in records:
+            md, td = mine[name].__dict__, theirs[name].__dict__
+            for c in cols:
+                md[c][rows] = td[c]
         self.steps = part.steps
         self._state = None
 
