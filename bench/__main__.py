@@ -132,7 +132,9 @@ def main(argv: list[str] | None = None) -> int:
         for n in (45, 250, 1000):
             done(suite.case_service(n, seconds=1.0 if q else 3.0))
     if "view" in only:
-        r = suite.case_view(segment_s=1.0 if q else 3.0, segments=4 if q else 6)
+        # short segments, many of them: the machine's speed drifts over seconds, and both
+        # sides of the ratio then see the same drift
+        r = suite.case_view(segment_s=0.5, segments=8 if q else 36)
         done(r)
         print(f"    tick with the view on / off: {r.extra['ratio_median']:.3f} (median), "
               f"{r.extra['ratio_p99']:.3f} (p99); {r.extra['frames_per_s_received']} frames/s "
