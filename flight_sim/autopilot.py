@@ -759,7 +759,7 @@ class PX4Autopilot(Autopilot):
       STATUSTEXT "Failsafe activated" and AUTO.RTL (loiter about home at RTL_ALTITUDE).
     - ArduPlane's GUIDED_CHANGE_* commands are UNSUPPORTED.
 
-    The endpoint answers every COMMAND_ACK twice, ignores REQUEST_DATA_STREAM and sends a
+    The endpoint answers DO_SET_MODE twice, ignores REQUEST_DATA_STREAM and sends a
     HEARTBEAT only at 1 Hz (no extra one on a mode change), as PX4 does.
     """
 

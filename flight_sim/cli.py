@@ -111,7 +111,7 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("ardupilot", "px4"),
         default="ardupilot",
         help="the autopilot imitated: ArduPlane (default) or PX4 (custom modes, OFFBOARD with "
-        "its 2 Hz pre-stream and COM_OF_LOSS_T failsafe, ACKs twice)",
+        "its 2 Hz pre-stream and COM_OF_LOSS_T failsafe, a mode request answered twice)",
     )
     ap.add_argument(
         "--launch",

@@ -296,9 +296,10 @@ class MavlinkEndpoint:
     """MAVLink endpoint of one aircraft on ``host:port`` (UDP).
 
     For a PX4 autopilot (``autopilot.personality == "px4"``) it speaks as PX4 does: the
-    HEARTBEAT says MAV_AUTOPILOT_PX4 with PX4's custom mode, every COMMAND_ACK goes out twice,
-    REQUEST_DATA_STREAM is ignored (SET_MESSAGE_INTERVAL works), a mode change brings no extra
-    HEARTBEAT, and the default streams are PX4's offboard link's.
+    HEARTBEAT says MAV_AUTOPILOT_PX4 with PX4's custom mode, the COMMAND_ACK to DO_SET_MODE
+    goes out twice (other commands are answered once), REQUEST_DATA_STREAM is ignored
+    (SET_MESSAGE_INTERVAL works), a mode change brings no extra HEARTBEAT, and the default
+    streams are PX4's offboard link's.
 
     Args:
         autopilot: the aircraft's autopilot.
@@ -450,8 +451,8 @@ class MavlinkEndpoint:
             command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
         )
         self.send(ack)
-        if self.px4:  # PX4 answers every command twice
-            self.send(ack)
+        if self.px4 and command == mavlink.MAV_CMD_DO_SET_MODE:
+            self.send(ack)  # PX4 SITL answered DO_SET_MODE twice, the other commands once
 
     def _on_command_long(self, msg: Any, now_s: float) -> None:
         cmd = int(msg.command)

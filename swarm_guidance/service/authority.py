@@ -250,7 +250,7 @@ class ControlLedger:
             return
         rq = vc.request
         if rq.acked is not None and rq.acked != IN_PROGRESS:
-            return  # a repeated ACK (PX4 answers every command twice)
+            return  # a repeated ACK (PX4 answers a mode request twice)
         rq.acked, rq.acked_s = result, now
         name = self.mode_name(rq.mode)
         res = RESULT_NAMES.get(result, str(result))

@@ -136,3 +136,17 @@ def test_the_ardupilot_personality_stays_the_default() -> None:
         acks = set_px4_mode(c, 15)  # ArduPlane reads param2 as its mode number: GUIDED
         assert [a.result for a in acks] == [mav.MAV_RESULT_ACCEPTED]  # once
         c.close()
+
+
+def test_other_commands_are_answered_once() -> None:
+    # PX4 SITL answered SET_MESSAGE_INTERVAL (and NAV_TAKEOFF, arming) once, DO_SET_MODE twice
+    with swarm(autopilot="px4") as runner:
+        c = Client(runner)
+        c.advance(1.1)
+        c.conn.mav.command_long_send(c.target, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0,
+                                     mav.MAVLINK_MSG_ID_SYS_STATUS, -1, 0, 0, 0, 0, 0)  # fmt: skip
+        got = c.advance(0.5)
+        acks = [m for m in got if m.get_type() == "COMMAND_ACK"]
+        assert [(a.command, a.result) for a in acks] == [
+            (mav.MAV_CMD_SET_MESSAGE_INTERVAL, mav.MAV_RESULT_ACCEPTED)]
+        c.close()

@@ -2,11 +2,11 @@
 
 Three X8 aircraft behind flight_sim endpoints that speak as PX4 (custom modes, OFFBOARD only
 after a 2 Hz setpoint stream, attitude setpoints only in OFFBOARD, the COM_OF_LOSS_T failsafe
-to AUTO.RTL, every ACK twice), the service talking to them over real UDP loopback sockets, in
-lock-step on simulated time. The service takes each from AUTO.LOITER after its one-second
-pre-stream, flies them with the attitude strategy's energy controller (the shipped X8 airframe
-file), and when it stalls for 1.5 s the aircraft fail safe to AUTO.RTL: the service must let
-them go and never take them back by itself.
+to AUTO.RTL, the ACK to a mode change twice), the service talking to them over real UDP
+loopback sockets, in lock-step on simulated time. The service takes each from AUTO.LOITER
+after its one-second pre-stream, flies them with the attitude strategy's energy controller
+(the shipped X8 airframe file), and when it stalls for 1.5 s the aircraft fail safe to
+AUTO.RTL: the service must let them go and never take them back by itself.
 """
 
 from __future__ import annotations
