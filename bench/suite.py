@@ -308,7 +308,8 @@ def case_service(n_agents: int, seconds: float = 3.0) -> Result:
 
 
 # A fixed piece of pure-Python work (about 0.2 s on the machines of docs/speed.md).
-_SPIN = "import time; t = time.perf_counter(); x = sum(range(6_000_000)); print(time.perf_counter() - t)"
+_SPIN = ("import time; t = time.perf_counter(); x = sum(range(6_000_000)); "
+         "print(time.perf_counter() - t)")
 
 
 def two_process_throughput(rounds: int = 3) -> tuple[float, float]:

@@ -342,6 +342,13 @@ class MavLinks:
         if groups:
             self.request_stream_groups(target_system, rate_hz)
 
+    def stop_stream(self, target_system: int, msg_id: int) -> None:
+        """Ask a vehicle to stop streaming message ``msg_id`` on this link
+        (SET_MESSAGE_INTERVAL with interval -1; rates are per link on ArduPlane and PX4)."""
+        self.send(mav.MAVLink_command_long_message(
+            target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), -1.0,
+            0, 0, 0, 0, 0), target_system)  # fmt: skip
+
     def request_stream_groups(self, target_system: int, rate_hz: float) -> None:
         """The REQUEST_DATA_STREAM groups of :meth:`request_streams`."""
         slow = min(rate_hz, 10.0)

@@ -115,6 +115,11 @@ class ServiceConfig:
     take_control: bool = False
     discover_s: float = 5.0
     stream_rate_hz: float = 25.0
+    #: Ask each vehicle, on the service's own link, to stop every stream the service does
+    #: not use (SET_MESSAGE_INTERVAL -1, one message at a time once its telemetry is
+    #: confirmed); rates are per link, so a pilot's ground station keeps all of its own.
+    #: PX4's onboard link streams some 270 such messages a second, ArduPlane some 28.
+    stop_unused_streams: bool = True
     #: auto: the compiled kernel's per-tick law unless the params use the law.md §10 extensions;
     #: reference: the numpy law. Both compute the same function (tested).
     engine: str = "auto"
@@ -337,6 +342,25 @@ STREAM_RETRY_S = 1.0
 STREAM_RETRY_MAX_S = 5.0
 STREAM_WARN_TRIES = 4
 
+#: What the service uses of a vehicle's telemetry, and the messages that are no stream
+#: (replies, protocols, notifications: a -1 request means nothing to them; ArduPlane answers
+#: one for TIMESYNC with a STATUSTEXT on every link). Every other message a tracked vehicle
+#: sends at least UNUSED_MIN_SEEN times is asked to stop (GuidanceService._stop_unused): once
+#: per vehicle and tick, the next SET_MESSAGE_INTERVAL answer taken as its answer (within
+#: UNUSED_ACK_S), asked again if it still comes UNUSED_RETRY_S later, UNUSED_TRIES times at
+#: most; a refusal leaves it on.
+USED_STREAMS = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD"})
+NOT_STREAMS = frozenset({
+    "COMMAND_ACK", "COMMAND_LONG", "COMMAND_INT", "STATUSTEXT", "TIMESYNC", "PARAM_VALUE",
+    "AUTOPILOT_VERSION", "MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT",
+    "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_ITEM_REACHED",
+    "FILE_TRANSFER_PROTOCOL", "LOG_ENTRY", "LOG_DATA", "BAD_DATA",
+})  # fmt: skip
+UNUSED_MIN_SEEN = 2
+UNUSED_ACK_S = 1.0
+UNUSED_RETRY_S = 3.0
+UNUSED_TRIES = 3
+
 
 @dataclass
 class StreamState:
@@ -349,6 +373,15 @@ class StreamState:
     #: Ask for the REQUEST_DATA_STREAM groups too: the message intervals alone did not bring
     #: the position rate at the first try, or were refused.
     groups: bool = False
+    #: Streams the service does not use, by message id: (name, how many arrived since it
+    #: was first seen or last asked to stop).
+    unused: dict[int, tuple[str, int]] = field(default_factory=dict)
+    #: Stop requests sent per message id: (how many, when the last went out).
+    stop_asked: dict[int, tuple[int, float]] = field(default_factory=dict)
+    #: The stop request waiting for its answer: (message id, when it went out).
+    stop_pending: tuple[int, float] | None = None
+    #: Message ids left on: refused, or still coming after UNUSED_TRIES requests.
+    kept: set[int] = field(default_factory=set)
 
 
 #: Upper bounds of a MAVLink 2 frame: header 10, checksum 2, signature 13 bytes.
@@ -541,6 +574,12 @@ class GuidanceService:
                 self.counters.failsafes += len(self.control.events) - before > 0
             return
         if kind not in ("GLOBAL_POSITION_INT", "VFR_HUD", "ATTITUDE"):
+            if self.config.stop_unused_streams and kind not in NOT_STREAMS:
+                st = self._streams.get(sysid)
+                if st is not None and sysid in self.tracks:
+                    msg_id = msg.get_msgId()
+                    name, seen = st.unused.get(msg_id, (kind, 0))
+                    st.unused[msg_id] = (name, seen + 1)
             return
         tr = self.tracks.get(sysid)
         if tr is None:
@@ -573,6 +612,8 @@ class GuidanceService:
     def _on_ack(self, sid: int, command: int, result: int, now: float) -> None:
         self.counters.acks += 1
         self.acks.add(now, sid, command, result)
+        if command == CMD_SET_MESSAGE_INTERVAL and self._stop_answered(sid, result, now):
+            return
         if result not in (ACCEPTED, IN_PROGRESS):
             self.counters.refusals += 1
             if command != CMD_DO_SET_MODE:
@@ -663,6 +704,8 @@ class GuidanceService:
             tr = self.tracks.get(sid)
             if tr is not None:
                 self._confirm_streams(tr, now)
+                if self.config.stop_unused_streams:
+                    self._stop_unused(tr.system_id, now)
 
     def _confirm_streams(self, tr: VehicleTrack, now: float) -> None:
         """Ask a vehicle for its telemetry once it has been heard (a request sent before the
@@ -692,10 +735,57 @@ class GuidanceService:
         st.groups = st.groups or st.tries > 0
         self.links.request_streams(tr.system_id, want, groups=st.groups)
         st.requested_s, st.tries = now, st.tries + 1
+        # the rates were lost (or never set): what was stopped may stream again
+        st.unused.clear()
+        st.stop_asked.clear()
+        st.stop_pending = None
         if st.tries == STREAM_WARN_TRIES:
             self.control.note(now, tr.system_id, "streams",
                               f"asked {st.tries} times for {want:g} Hz; position arrives at "
                               f"{rate:.1f} Hz")  # fmt: skip
+
+    def _stop_unused(self, sid: int, now: float) -> None:
+        """Ask vehicle ``sid`` to stop one stream the service does not use, once its
+        telemetry is confirmed and no stop request waits for its answer (USED_STREAMS)."""
+        st = self._streams.get(sid)
+        if st is None or not st.confirmed:
+            return
+        if st.stop_pending is not None:
+            if now - st.stop_pending[1] < UNUSED_ACK_S:
+                return
+            st.stop_pending = None  # unanswered: it is asked again if it still comes
+        for msg_id, (name, seen) in st.unused.items():
+            if msg_id in st.kept or seen < UNUSED_MIN_SEEN:
+                continue
+            tries, last = st.stop_asked.get(msg_id, (0, -math.inf))
+            if now - last < UNUSED_RETRY_S:
+                continue
+            if tries >= UNUSED_TRIES:
+                st.kept.add(msg_id)
+                self.control.note(now, sid, "streams", f"{name} still comes after {tries} "
+                                  "requests to stop it: left on")  # fmt: skip
+                continue
+            self.links.stop_stream(sid, msg_id)
+            st.stop_asked[msg_id] = (tries + 1, now)
+            st.stop_pending = (msg_id, now)
+            st.unused[msg_id] = (name, 0)  # counted again from the request on
+            return
+
+    def _stop_answered(self, sid: int, result: int, now: float) -> bool:
+        """Whether a SET_MESSAGE_INTERVAL answer from ``sid`` is the answer to the stop
+        request waiting for one (then handled here: a refusal leaves that stream on)."""
+        st = self._streams.get(sid)
+        if st is None or st.stop_pending is None or now - st.stop_pending[1] > UNUSED_ACK_S:
+            return False
+        msg_id, _ = st.stop_pending
+        st.stop_pending = None
+        if result not in (ACCEPTED, IN_PROGRESS):
+            self.counters.refusals += 1
+            st.kept.add(msg_id)
+            name = st.unused.get(msg_id, (str(msg_id), 0))[0]
+            self.control.note(now, sid, "streams", f"{name} not stopped: "
+                              f"{RESULT_NAMES.get(result, result)}")  # fmt: skip
+        return True
 
     def _commandable(self, sid: int) -> bool:
         return self.config.vehicle is None or self.config.vehicle == sid
