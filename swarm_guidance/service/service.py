@@ -347,8 +347,8 @@ STREAM_WARN_TRIES = 4
 #: one for TIMESYNC with a STATUSTEXT on every link). Every other message a tracked vehicle
 #: sends at least UNUSED_MIN_SEEN times is asked to stop (GuidanceService._stop_unused): once
 #: per vehicle and tick, the next SET_MESSAGE_INTERVAL answer taken as its answer (within
-#: UNUSED_ACK_S), asked again if it still comes UNUSED_RETRY_S later, UNUSED_TRIES times at
-#: most; a refusal leaves it on.
+#: UNUSED_ACK_S), asked again if it still comes (UNUSED_MIN_SEEN times after the answer)
+#: UNUSED_RETRY_S after the request, UNUSED_TRIES times at most; a refusal leaves it on.
 USED_STREAMS = frozenset({"HEARTBEAT", "GLOBAL_POSITION_INT", "ATTITUDE", "VFR_HUD"})
 NOT_STREAMS = frozenset({
     "COMMAND_ACK", "COMMAND_LONG", "COMMAND_INT", "STATUSTEXT", "TIMESYNC", "PARAM_VALUE",
@@ -753,7 +753,9 @@ class GuidanceService:
         if st.stop_pending is not None:
             if now - st.stop_pending[1] < UNUSED_ACK_S:
                 return
-            st.stop_pending = None  # unanswered: it is asked again if it still comes
+            msg_id = st.stop_pending[0]  # unanswered: asked again if it still comes from now
+            st.unused[msg_id] = (st.unused[msg_id][0], 0)
+            st.stop_pending = None
         for msg_id, (name, seen) in st.unused.items():
             if msg_id in st.kept or seen < UNUSED_MIN_SEEN:
                 continue
@@ -768,7 +770,6 @@ class GuidanceService:
             self.links.stop_stream(sid, msg_id)
             st.stop_asked[msg_id] = (tries + 1, now)
             st.stop_pending = (msg_id, now)
-            st.unused[msg_id] = (name, 0)  # counted again from the request on
             return
 
     def _stop_answered(self, sid: int, result: int, now: float) -> bool:
@@ -779,10 +780,12 @@ class GuidanceService:
             return False
         msg_id, _ = st.stop_pending
         st.stop_pending = None
+        # counted again from the answer on: what was on its way before it is no sign
+        name = st.unused.get(msg_id, (str(msg_id), 0))[0]
+        st.unused[msg_id] = (name, 0)
         if result not in (ACCEPTED, IN_PROGRESS):
             self.counters.refusals += 1
             st.kept.add(msg_id)
-            name = st.unused.get(msg_id, (str(msg_id), 0))[0]
             self.control.note(now, sid, "streams", f"{name} not stopped: "
                               f"{RESULT_NAMES.get(result, result)}")  # fmt: skip
         return True

@@ -46,12 +46,13 @@ WIND = mavlink2.MAVLINK_MSG_ID_WIND
 AHRS = mavlink2.MAVLINK_MSG_ID_AHRS
 TIMESYNC = mavlink2.MAVLINK_MSG_ID_TIMESYNC
 SYS = mavlink2.MAVLINK_MSG_ID_SYS_STATUS
+PRESSURE = mavlink2.MAVLINK_MSG_ID_SCALED_PRESSURE
 
 
 def _peer_messages(tx: mavlink2.MAVLink, boot: int, k: int, on: set[int]) -> list[object]:
     """What the scripted vehicle sends at round ``k``: HEARTBEAT at 1 Hz, its position at
     25 Hz, and each stream still ``on`` (WIND at 1 Hz, SYS_STATUS at 5 Hz, AHRS at 2 Hz,
-    TIMESYNC at 1 Hz: a time-sync request, no stream)."""
+    SCALED_PRESSURE at 25 Hz, TIMESYNC at 1 Hz: a time-sync request, no stream)."""
     out: list[object] = []
     if k % 100 == 0:
         out.append(tx.heartbeat_encode(1, 3, 1 | 128, 15, 4))
@@ -59,6 +60,8 @@ def _peer_messages(tx: mavlink2.MAVLink, boot: int, k: int, on: set[int]) -> lis
             out.append(tx.wind_encode(90.0, 3.0, 0.0))
         if TIMESYNC in on:
             out.append(tx.timesync_encode(0, boot * 1000))
+    if k % 4 == 0 and PRESSURE in on:
+        out.append(tx.scaled_pressure_encode(boot, 1000.0, 0.0, 2000))
     if k % 4 == 0:
         out.append(tx.global_position_int_encode(boot, -353632610, 1491652300, 684000,
                                                  100000, 1500, 0, 0, 0))  # fmt: skip
@@ -72,7 +75,8 @@ def _peer_messages(tx: mavlink2.MAVLink, boot: int, k: int, on: set[int]) -> lis
 def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str],
                                               GuidanceService, set[int]]:  # fmt: skip
     """One scripted vehicle that accepts every interval it is asked for, stops WIND when
-    asked, refuses (DENIED) to stop SYS_STATUS, accepts the request for AHRS but goes on
+    asked, stops SCALED_PRESSURE with two of them still on their way before its answer,
+    refuses (DENIED) to stop SYS_STATUS, accepts the request for AHRS but goes on
     sending it. Returns the stop requests (service time, message id), every other request
     kind seen, the service, and the streams still on at the end."""
     sc = load_scenario(THESIS / "3d-run1.toml")
@@ -86,7 +90,7 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
     sock.setblocking(False)
     to = links.conns[0].port.getsockname()
     tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    on = {WIND, SYS, AHRS, TIMESYNC}
+    on = {WIND, SYS, AHRS, PRESSURE, TIMESYNC}
     stops: list[tuple[float, int]] = []
     others: list[str] = []
     k = 0
@@ -112,15 +116,25 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
                 for m in mavlink2.MAVLink(None).parse_buffer(got) or []:
                     if m.get_type() == "COMMAND_LONG" and m.command == SET_MESSAGE_INTERVAL:
                         msg_id, interval = int(m.param1), m.param2
-                        result = 0
+                        result, before = 0, b""
                         if interval < 0:
                             stops.append((clock[0], msg_id))
                             if msg_id == SYS:
                                 result = 2  # DENIED
-                            elif msg_id == WIND:
-                                on.discard(WIND)
-                        sock.sendto(bytes(tx.command_ack_encode(m.command, result).pack(tx)),
-                                    to)  # fmt: skip
+                            elif msg_id in (WIND, PRESSURE):
+                                on.discard(msg_id)
+                            if msg_id == PRESSURE:  # sent before the request was taken
+                                boot = round(clock[0] * 1000)
+                                before = 2 * bytes(tx.scaled_pressure_encode(
+                                    boot, 1000.0, 0.0, 2000).pack(tx))  # fmt: skip
+                        ack = bytes(tx.command_ack_encode(m.command, result).pack(tx))
+                        want = sum(links.counters.received.values()) + 1 + (len(before) > 0) * 2
+                        sock.sendto(before + ack, to)
+                        deadline = time.monotonic() + 5.0
+                        while sum(links.counters.received.values()) < want:
+                            assert time.monotonic() < deadline, "the answer never arrived"
+                            service.poll()
+                            time.sleep(0.0002)
                     elif m.get_type() != "HEARTBEAT":
                         others.append(m.get_type())
     finally:
@@ -134,8 +148,9 @@ def test_unused_streams_are_asked_to_stop_once_each_and_a_refusal_leaves_one_on(
     st = service._streams[1]
     asked = [msg_id for _, msg_id in stops]
     # only the streams the service does not use; never its own, HEARTBEAT or TIMESYNC
-    assert set(asked) == {WIND, SYS, AHRS}
+    assert set(asked) == {WIND, SYS, AHRS, PRESSURE}
     assert asked.count(WIND) == 1  # accepted, and it stopped
+    assert asked.count(PRESSURE) == 1  # what came before the answer is no sign it goes on
     assert asked.count(SYS) == 1  # refused: left on, not asked again
     assert asked.count(AHRS) == UNUSED_TRIES  # accepted, but it kept coming
     assert on == {SYS, AHRS, TIMESYNC}
