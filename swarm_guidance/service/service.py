@@ -576,8 +576,8 @@ class GuidanceService:
         if kind not in ("GLOBAL_POSITION_INT", "VFR_HUD", "ATTITUDE"):
             if self.config.stop_unused_streams and kind not in NOT_STREAMS:
                 st = self._streams.get(sysid)
-                if st is not None and sysid in self.tracks:
-                    msg_id = msg.get_msgId()
+                msg_id = msg.get_msgId()  # negative for ids the dialect does not know
+                if st is not None and sysid in self.tracks and msg_id > 0:
                     name, seen = st.unused.get(msg_id, (kind, 0))
                     st.unused[msg_id] = (name, seen + 1)
             return
@@ -621,7 +621,9 @@ class GuidanceService:
                                   f" refused: {RESULT_NAMES.get(result, result)}")  # fmt: skip
         if command == CMD_SET_MESSAGE_INTERVAL and result not in (ACCEPTED, IN_PROGRESS):
             st = self._streams.get(sid)
-            if st is not None and not st.groups:  # it knows no intervals: ask for the groups
+            # it knows no intervals: ask for the groups (not once the intervals have brought
+            # the telemetry: a refusal then answers something else, a late stop request's)
+            if st is not None and not st.groups and not st.confirmed:
                 st.groups = True
                 self.links.request_stream_groups(sid, self.config.stream_rate_hz)
         self.control.ack(sid, command, result, now)

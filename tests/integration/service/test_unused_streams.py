@@ -47,12 +47,15 @@ AHRS = mavlink2.MAVLINK_MSG_ID_AHRS
 TIMESYNC = mavlink2.MAVLINK_MSG_ID_TIMESYNC
 SYS = mavlink2.MAVLINK_MSG_ID_SYS_STATUS
 PRESSURE = mavlink2.MAVLINK_MSG_ID_SCALED_PRESSURE
+VIBRATION = mavlink2.MAVLINK_MSG_ID_VIBRATION
+LATE_S = 1.5  # the vehicle's answer to a request to stop VIBRATION comes this late
 
 
 def _peer_messages(tx: mavlink2.MAVLink, boot: int, k: int, on: set[int]) -> list[object]:
     """What the scripted vehicle sends at round ``k``: HEARTBEAT at 1 Hz, its position at
     25 Hz, and each stream still ``on`` (WIND at 1 Hz, SYS_STATUS at 5 Hz, AHRS at 2 Hz,
-    SCALED_PRESSURE at 25 Hz, TIMESYNC at 1 Hz: a time-sync request, no stream)."""
+    SCALED_PRESSURE at 25 Hz, VIBRATION at 2 Hz, TIMESYNC at 1 Hz: a time-sync request, no
+    stream)."""
     out: list[object] = []
     if k % 100 == 0:
         out.append(tx.heartbeat_encode(1, 3, 1 | 128, 15, 4))
@@ -69,6 +72,8 @@ def _peer_messages(tx: mavlink2.MAVLink, boot: int, k: int, on: set[int]) -> lis
         out.append(tx.sys_status_encode(0, 0, 0, 500, 12000, -1, -1, 0, 0, 0, 0, 0, 0))
     if k % 50 == 0 and AHRS in on:
         out.append(tx.ahrs_encode(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+    if k % 50 == 25 and VIBRATION in on:
+        out.append(tx.vibration_encode(boot * 1000, 0.1, 0.1, 0.1, 0, 0, 0))
     return out
 
 
@@ -76,9 +81,10 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
                                               GuidanceService, set[int]]:  # fmt: skip
     """One scripted vehicle that accepts every interval it is asked for, stops WIND when
     asked, stops SCALED_PRESSURE with two of them still on their way before its answer,
-    refuses (DENIED) to stop SYS_STATUS, accepts the request for AHRS but goes on
-    sending it. Returns the stop requests (service time, message id), every other request
-    kind seen, the service, and the streams still on at the end."""
+    refuses (DENIED) to stop SYS_STATUS, accepts the request for AHRS but goes on sending
+    it, and refuses to stop VIBRATION LATE_S after each request. Returns the stop requests
+    (service time, message id), every other request kind seen, the service, and the
+    streams still on at the end."""
     sc = load_scenario(THESIS / "3d-run1.toml")
     cfg = ServiceConfig(params=sc.params, waypoints_m=np.array([[0.0, 600.0, 120.0]]),
                         origin=ORIGIN, informed=frozenset({1}), vehicles=(1,))  # fmt: skip
@@ -90,18 +96,21 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
     sock.setblocking(False)
     to = links.conns[0].port.getsockname()
     tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
-    on = {WIND, SYS, AHRS, PRESSURE, TIMESYNC}
+    on = {WIND, SYS, AHRS, PRESSURE, VIBRATION, TIMESYNC}
     stops: list[tuple[float, int]] = []
     others: list[str] = []
+    late: list[tuple[float, bytes]] = []  # answers still to send: (service time, frame)
     k = 0
     try:
         while clock[0] < 100.0 + seconds:
             clock[0] += STEP_S
             k += 1
-            msgs = _peer_messages(tx, round(clock[0] * 1000), k, on)
+            msgs = [bytes(m.pack(tx)) for m in _peer_messages(tx, round(clock[0] * 1000), k, on)]
+            msgs += [frame for t, frame in late if t <= clock[0]]
+            late = [(t, frame) for t, frame in late if t > clock[0]]
             if msgs:  # sent, and polled until the service has taken every one
                 want = sum(links.counters.received.values()) + len(msgs)
-                sock.sendto(b"".join(bytes(m.pack(tx)) for m in msgs), to)
+                sock.sendto(b"".join(msgs), to)
                 deadline = time.monotonic() + 5.0
                 while sum(links.counters.received.values()) < want:
                     assert time.monotonic() < deadline, "telemetry never arrived"
@@ -128,6 +137,10 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
                                 before = 2 * bytes(tx.scaled_pressure_encode(
                                     boot, 1000.0, 0.0, 2000).pack(tx))  # fmt: skip
                         ack = bytes(tx.command_ack_encode(m.command, result).pack(tx))
+                        if interval < 0 and msg_id == VIBRATION:
+                            late.append((clock[0] + LATE_S, bytes(
+                                tx.command_ack_encode(m.command, 2).pack(tx))))  # fmt: skip
+                            continue
                         want = sum(links.counters.received.values()) + 1 + (len(before) > 0) * 2
                         sock.sendto(before + ack, to)
                         deadline = time.monotonic() + 5.0
@@ -148,19 +161,21 @@ def test_unused_streams_are_asked_to_stop_once_each_and_a_refusal_leaves_one_on(
     st = service._streams[1]
     asked = [msg_id for _, msg_id in stops]
     # only the streams the service does not use; never its own, HEARTBEAT or TIMESYNC
-    assert set(asked) == {WIND, SYS, AHRS, PRESSURE}
+    assert set(asked) == {WIND, SYS, AHRS, PRESSURE, VIBRATION}
     assert asked.count(WIND) == 1  # accepted, and it stopped
     assert asked.count(PRESSURE) == 1  # what came before the answer is no sign it goes on
     assert asked.count(SYS) == 1  # refused: left on, not asked again
     assert asked.count(AHRS) == UNUSED_TRIES  # accepted, but it kept coming
-    assert on == {SYS, AHRS, TIMESYNC}
-    assert st.kept == {SYS, AHRS}
+    # answered too late to be told from any other answer: asked again, then left on
+    assert asked.count(VIBRATION) == UNUSED_TRIES
+    assert on == {SYS, AHRS, VIBRATION, TIMESYNC}
+    assert st.kept == {SYS, AHRS, VIBRATION}
     # one request at a time, each after the telemetry was confirmed
     times = [t for t, _ in stops]
     assert st.confirmed
     assert times[0] >= st.confirmed_s
     assert len(set(times)) == len(times)
-    # a refused stop is not a refused interval: no REQUEST_DATA_STREAM groups
+    # a refused stop, even one answered late, is not a refused interval: no groups
     assert not st.groups
     assert "REQUEST_DATA_STREAM" not in others
     notes = [e.text for e in service.control.events if e.kind == "streams"]
