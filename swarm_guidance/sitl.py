@@ -249,8 +249,11 @@ def serve_command(ports: Sequence[InstancePorts], mission: str = "MISSION_FILE",
     cmd = ["swarm-guidance", "serve"]
     for p in ports:
         cmd += ["--connect", f"udpin:127.0.0.1:{p.service}"]
+    # the service has serial0 of each plane to itself (the ground station is on serial1),
+    # so it may stop the streams it does not use there
     cmd += ["--vehicles", _id_range([p.system_id for p in ports]), "--autopilot", "ardupilot",
-            "--take-control", "--mission", mission, "--informed", informed]  # fmt: skip
+            "--take-control", "--stop-unused-streams", "--mission", mission,
+            "--informed", informed]  # fmt: skip
     return cmd
 
 

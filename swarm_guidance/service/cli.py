@@ -344,7 +344,7 @@ def _serve(args: argparse.Namespace) -> int:
             uplink_bytes_per_s=_uplink(args), rejoin=_rejoin(args),
             command_lead_s=args.command_lead, airframe_limits=args.airframe_limits,
             rate_hz=args.rate, link_timeout_s=args.timeout, take_control=args.take_control,
-            lambda2_period_s=args.lambda2_period, stop_unused_streams=not args.keep_streams,
+            lambda2_period_s=args.lambda2_period, stop_unused_streams=args.stop_unused_streams,
         )  # fmt: skip
 
     # The law is compiled before any link is opened (a cold numba cache costs 10-20 s):
@@ -583,10 +583,10 @@ def register(sub: Any) -> None:
     s.add_argument("--lambda2-period", dest="lambda2_period", type=float, metavar="S",
                    help="recompute the λ2 diagnostic every S seconds (0: every tick; default: "
                         "every tick up to 400 vehicles, else once a second)")  # fmt: skip
-    s.add_argument("--keep-streams", action="store_true",
-                   help="leave on the streams the service does not use (by default it asks "
-                        "each vehicle to stop them on the service's link; a ground station's "
-                        "link keeps its own)")
+    s.add_argument("--stop-unused-streams", action="store_true",
+                   help="ask each vehicle to stop, on the autopilot port the service talks "
+                        "to, the streams the service does not use (set back at the end); only "
+                        "where no ground station shares that port")
     s.add_argument("--take-control", action="store_true",
                    help="switch each vehicle to GUIDED / OFFBOARD once it is fit to be taken; "
                         "a mode change by anyone else ends control of it for the run")

@@ -106,7 +106,8 @@ class FlyOptions:
     limits: VehicleLimits = field(default_factory=lambda: x8_limits())
     stream_rate_hz: float = 25.0
     #: ServiceConfig.stop_unused_streams: ask each aircraft to stop, on the service's link,
-    #: the streams the service does not use.
+    #: the streams the service does not use (each aircraft's ground-station link is an
+    #: endpoint of its own); not with an uplink budget.
     stop_unused_streams: bool = True
     link_timeout_s: float = 1.0
     record_every: int = 1
@@ -264,7 +265,8 @@ class ClosedLoop:
             dead_reckoning=opts.dead_reckoning, pitch_channel=opts.pitch_channel,
             limits=opts.limits, rate_hz=opts.rate_hz,
             link_timeout_s=opts.link_timeout_s, take_control=True,
-            stream_rate_hz=opts.stream_rate_hz, stop_unused_streams=opts.stop_unused_streams,
+            stream_rate_hz=opts.stream_rate_hz,
+            stop_unused_streams=opts.stop_unused_streams and opts.uplink_bytes_per_s is None,
             vehicle=opts.vehicle,
             lambda2_period_s=opts.lambda2_period_s, obstacles=_lifted(sc.obstacles, lift),
         )  # fmt: skip

@@ -349,6 +349,13 @@ class MavLinks:
             target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), -1.0,
             0, 0, 0, 0, 0), target_system)  # fmt: skip
 
+    def restore_stream(self, target_system: int, msg_id: int) -> None:
+        """Set message ``msg_id`` back to the vehicle's default rate on this link
+        (SET_MESSAGE_INTERVAL with interval 0)."""
+        self.send(mav.MAVLink_command_long_message(
+            target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), 0.0,
+            0, 0, 0, 0, 0), target_system)  # fmt: skip
+
     def request_stream_groups(self, target_system: int, rate_hz: float) -> None:
         """The REQUEST_DATA_STREAM groups of :meth:`request_streams`."""
         slow = min(rate_hz, 10.0)

@@ -115,11 +115,14 @@ class ServiceConfig:
     take_control: bool = False
     discover_s: float = 5.0
     stream_rate_hz: float = 25.0
-    #: Ask each vehicle, on the service's own link, to stop every stream the service does
-    #: not use (SET_MESSAGE_INTERVAL -1, one message at a time once its telemetry is
-    #: confirmed); rates are per link, so a pilot's ground station keeps all of its own.
-    #: PX4's onboard link streams some 270 such messages a second, ArduPlane some 28.
-    stop_unused_streams: bool = True
+    #: Ask each vehicle the service may command, on the autopilot port the service talks to,
+    #: to stop every stream the service does not use (SET_MESSAGE_INTERVAL -1, one message at
+    #: a time once its telemetry is confirmed; set back to the default at release). PX4's
+    #: onboard link streams some 270 such messages a second, ArduPlane some 28. Off by
+    #: default: rates are per autopilot port, and a ground station that shares the service's
+    #: port (through a router, or one radio) would lose them too. Not with an uplink budget:
+    #: the requests would compete with the setpoints.
+    stop_unused_streams: bool = False
     #: auto: the compiled kernel's per-tick law unless the params use the law.md §10 extensions;
     #: reference: the numpy law. Both compute the same function (tested).
     engine: str = "auto"
@@ -136,6 +139,9 @@ class ServiceConfig:
             raise ValueError("link_timeout_s must be > 0")
         if self.waypoints_m.ndim != 2 or self.waypoints_m.shape[1] != 3:
             raise ValueError("waypoints_m must be (n_waypoints, 3)")
+        if self.stop_unused_streams and self.uplink_bytes_per_s is not None:
+            raise ValueError("stop_unused_streams needs an unbudgeted uplink (uplink_bytes_per_s "
+                             "None): its requests would compete with the setpoints")
         if self.engine not in ("auto", "kernel", "reference"):
             raise ValueError(f"engine must be auto, kernel or reference, got {self.engine!r}")
         if self.lambda2_period_s is not None and not (self.lambda2_period_s >= 0.0):
@@ -354,7 +360,8 @@ NOT_STREAMS = frozenset({
     "COMMAND_ACK", "COMMAND_LONG", "COMMAND_INT", "STATUSTEXT", "TIMESYNC", "PARAM_VALUE",
     "AUTOPILOT_VERSION", "MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT",
     "MISSION_REQUEST", "MISSION_REQUEST_INT", "MISSION_ACK", "MISSION_ITEM_REACHED",
-    "FILE_TRANSFER_PROTOCOL", "LOG_ENTRY", "LOG_DATA", "BAD_DATA",
+    "FILE_TRANSFER_PROTOCOL", "LOG_ENTRY", "LOG_DATA", "BAD_DATA", "PING", "EVENT",
+    "RESPONSE_EVENT_ERROR", "CURRENT_EVENT_SEQUENCE",
 })  # fmt: skip
 UNUSED_MIN_SEEN = 2
 UNUSED_ACK_S = 1.0
@@ -373,6 +380,9 @@ class StreamState:
     #: Ask for the REQUEST_DATA_STREAM groups too: the message intervals alone did not bring
     #: the position rate at the first try, or were refused.
     groups: bool = False
+    #: The intervals brought the telemetry once: a refused SET_MESSAGE_INTERVAL from then on
+    #: answers something else (a stop request's, late), not "intervals unknown".
+    ever_confirmed: bool = False
     #: Streams the service does not use, by message id: (name, how many arrived since it
     #: was first seen or last asked to stop).
     unused: dict[int, tuple[str, int]] = field(default_factory=dict)
@@ -382,6 +392,8 @@ class StreamState:
     stop_pending: tuple[int, float] | None = None
     #: Message ids left on: refused, or still coming after UNUSED_TRIES requests.
     kept: set[int] = field(default_factory=set)
+    #: Message ids whose stop request was refused (nothing to set back at release).
+    refused: set[int] = field(default_factory=set)
 
 
 #: Upper bounds of a MAVLink 2 frame: header 10, checksum 2, signature 13 bytes.
@@ -574,7 +586,10 @@ class GuidanceService:
                 self.counters.failsafes += len(self.control.events) - before > 0
             return
         if kind not in ("GLOBAL_POSITION_INT", "VFR_HUD", "ATTITUDE"):
-            if self.config.stop_unused_streams and kind not in NOT_STREAMS:
+            if (self.config.stop_unused_streams and kind not in NOT_STREAMS
+                    and kind not in USED_STREAMS and msg.get_srcComponent() == 1):
+                # the autopilot's own streams only (a camera or gimbal with the vehicle's id
+                # is not what a request to component 1 answers for)
                 st = self._streams.get(sysid)
                 msg_id = msg.get_msgId()  # negative for ids the dialect does not know
                 if st is not None and sysid in self.tracks and msg_id > 0:
@@ -604,6 +619,11 @@ class GuidanceService:
             if tr.counters.reboots != reboots:
                 self.counters.reboots += 1
                 self.control.reboot(sysid, now)
+                st = self._streams.get(sysid)
+                if st is not None:  # a rebooted autopilot streams its defaults again
+                    st.unused.clear()
+                    st.stop_asked.clear()
+                    st.stop_pending = None
         elif kind == "VFR_HUD":
             tr.update_airspeed(float(msg.airspeed), now)
         else:
@@ -623,7 +643,7 @@ class GuidanceService:
             st = self._streams.get(sid)
             # it knows no intervals: ask for the groups (not once the intervals have brought
             # the telemetry: a refusal then answers something else, a late stop request's)
-            if st is not None and not st.groups and not st.confirmed:
+            if st is not None and not st.groups and not st.ever_confirmed:
                 st.groups = True
                 self.links.request_stream_groups(sid, self.config.stream_rate_hz)
         self.control.ack(sid, command, result, now)
@@ -719,7 +739,7 @@ class GuidanceService:
         holds = rate >= STREAM_CONFIRM_SHARE * want
         if holds and now - st.requested_s >= STREAM_CONFIRM_WINDOW_S:
             if not st.confirmed:
-                st.confirmed, st.confirmed_s = True, now
+                st.confirmed, st.confirmed_s, st.ever_confirmed = True, now, True
                 self.control.note(now, tr.system_id, "streams",
                                   f"position telemetry confirmed at {rate:.0f} Hz")  # fmt: skip
             return
@@ -750,7 +770,7 @@ class GuidanceService:
         """Ask vehicle ``sid`` to stop one stream the service does not use, once its
         telemetry is confirmed and no stop request waits for its answer (USED_STREAMS)."""
         st = self._streams.get(sid)
-        if st is None or not st.confirmed:
+        if st is None or not st.confirmed or not self._commandable(sid):
             return
         if st.stop_pending is not None:
             if now - st.stop_pending[1] < UNUSED_ACK_S:
@@ -774,6 +794,16 @@ class GuidanceService:
             st.stop_pending = (msg_id, now)
             return
 
+    def _restore_streams(self) -> None:
+        """Set every stream the service stopped back to the autopilot's default rate
+        (SET_MESSAGE_INTERVAL 0), so the port is left as the service found it."""
+        for sid, st in self._streams.items():
+            for msg_id in st.stop_asked:
+                if msg_id not in st.refused:
+                    self.links.restore_stream(sid, msg_id)
+            st.stop_asked.clear()
+            st.stop_pending = None
+
     def _stop_answered(self, sid: int, result: int, now: float) -> bool:
         """Whether a SET_MESSAGE_INTERVAL answer from ``sid`` is the answer to the stop
         request waiting for one (then handled here: a refusal leaves that stream on)."""
@@ -788,6 +818,7 @@ class GuidanceService:
         if result not in (ACCEPTED, IN_PROGRESS):
             self.counters.refusals += 1
             st.kept.add(msg_id)
+            st.refused.add(msg_id)
             self.control.note(now, sid, "streams", f"{name} not stopped: "
                               f"{RESULT_NAMES.get(result, result)}")  # fmt: skip
         return True
@@ -1117,6 +1148,7 @@ class GuidanceService:
         """
         now = self.clock()
         ids = list(self.ids or tuple(self.tracks))
+        self._restore_streams()
         modes = {s: t.custom_mode for s, t in self.tracks.items()}
         todo = self.control.begin_release(now, modes)
         for sid in todo:

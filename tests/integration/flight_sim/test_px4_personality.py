@@ -1,7 +1,7 @@
 """flight_sim's PX4 personality over real UDP, against the PX4 facts of docs/design/flight.md
 §10 (PX4 SIH fixed-wing, PX4 main 2026-03): custom modes, OFFBOARD's pre-stream rule, attitude
-setpoints only in OFFBOARD, the COM_OF_LOSS_T failsafe to AUTO.RTL, ACKs sent twice,
-REQUEST_DATA_STREAM ignored."""
+setpoints only in OFFBOARD, the COM_OF_LOSS_T failsafe to AUTO.RTL, the ACK to DO_SET_MODE
+sent twice, REQUEST_DATA_STREAM ignored."""
 
 from __future__ import annotations
 

@@ -77,17 +77,21 @@ def _peer_messages(tx: mavlink2.MAVLink, boot: int, k: int, on: set[int]) -> lis
     return out
 
 
-def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str],
-                                              GuidanceService, set[int]]:  # fmt: skip
+_Stops = list[tuple[float, int, float]]
+
+
+def _fly_peer(seconds: float = 12.0, vehicle: int | None = None,
+              ) -> tuple[_Stops, list[str], GuidanceService, set[int]]:  # fmt: skip
     """One scripted vehicle that accepts every interval it is asked for, stops WIND when
     asked, stops SCALED_PRESSURE with two of them still on their way before its answer,
     refuses (DENIED) to stop SYS_STATUS, accepts the request for AHRS but goes on sending
     it, and refuses to stop VIBRATION LATE_S after each request. Returns the stop requests
-    (service time, message id), every other request kind seen, the service, and the
-    streams still on at the end."""
+    (service time, message id, interval), every other request kind seen, the service, and
+    the streams still on at the end; the service releases the vehicle at the end."""
     sc = load_scenario(THESIS / "3d-run1.toml")
     cfg = ServiceConfig(params=sc.params, waypoints_m=np.array([[0.0, 600.0, 120.0]]),
-                        origin=ORIGIN, informed=frozenset({1}), vehicles=(1,))  # fmt: skip
+                        origin=ORIGIN, informed=frozenset({1}), vehicles=(1,),
+                        stop_unused_streams=True, vehicle=vehicle)  # fmt: skip
     links = MavLinks(["udpin:127.0.0.1:0"])
     clock = [100.0]
     service = GuidanceService(cfg, links, make_adapter("ardupilot", "tecs"), lambda: clock[0])
@@ -96,6 +100,7 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
     sock.setblocking(False)
     to = links.conns[0].port.getsockname()
     tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    gimbal = mavlink2.MAVLink(None, srcSystem=1, srcComponent=154)
     on = {WIND, SYS, AHRS, PRESSURE, VIBRATION, TIMESYNC}
     stops: list[tuple[float, int]] = []
     others: list[str] = []
@@ -106,6 +111,11 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
             clock[0] += STEP_S
             k += 1
             msgs = [bytes(m.pack(tx)) for m in _peer_messages(tx, round(clock[0] * 1000), k, on)]
+            if k % 10 == 0:  # the same vehicle's gimbal, and the streams the service uses
+                msgs.append(bytes(gimbal.mount_status_encode(1, 1, 0, 0, 0).pack(gimbal)))
+                msgs.append(bytes(tx.attitude_encode(round(clock[0] * 1000), 0.1, 0.0, 1.0,
+                                                     0.0, 0.0, 0.0).pack(tx)))  # fmt: skip
+                msgs.append(bytes(tx.vfr_hud_encode(15.0, 15.0, 90, 50, 100.0, 0.0).pack(tx)))
             msgs += [frame for t, frame in late if t <= clock[0]]
             late = [(t, frame) for t, frame in late if t > clock[0]]
             if msgs:  # sent, and polled until the service has taken every one
@@ -117,6 +127,8 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
                     service.poll()
                     time.sleep(0.0002)
             service.tick()
+            if clock[0] >= 100.0 + seconds:
+                service.release()  # sets what it stopped back to the defaults
             while True:
                 try:
                     got = sock.recv(65535)
@@ -126,8 +138,9 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
                     if m.get_type() == "COMMAND_LONG" and m.command == SET_MESSAGE_INTERVAL:
                         msg_id, interval = int(m.param1), m.param2
                         result, before = 0, b""
+                        if interval <= 0:
+                            stops.append((clock[0], msg_id, interval))
                         if interval < 0:
-                            stops.append((clock[0], msg_id))
                             if msg_id == SYS:
                                 result = 2  # DENIED
                             elif msg_id in (WIND, PRESSURE):
@@ -159,8 +172,9 @@ def _fly_peer(seconds: float = 12.0) -> tuple[list[tuple[float, int]], list[str]
 def test_unused_streams_are_asked_to_stop_once_each_and_a_refusal_leaves_one_on():
     stops, others, service, on = _fly_peer()
     st = service._streams[1]
-    asked = [msg_id for _, msg_id in stops]
-    # only the streams the service does not use; never its own, HEARTBEAT or TIMESYNC
+    asked = [msg_id for _, msg_id, interval in stops if interval < 0]
+    # only the autopilot's streams the service does not use: never its own (ATTITUDE,
+    # VFR_HUD, the position, HEARTBEAT), TIMESYNC or the gimbal's MOUNT_STATUS
     assert set(asked) == {WIND, SYS, AHRS, PRESSURE, VIBRATION}
     assert asked.count(WIND) == 1  # accepted, and it stopped
     assert asked.count(PRESSURE) == 1  # what came before the answer is no sign it goes on
@@ -171,7 +185,7 @@ def test_unused_streams_are_asked_to_stop_once_each_and_a_refusal_leaves_one_on(
     assert on == {SYS, AHRS, VIBRATION, TIMESYNC}
     assert st.kept == {SYS, AHRS, VIBRATION}
     # one request at a time, each after the telemetry was confirmed
-    times = [t for t, _ in stops]
+    times = [t for t, _, interval in stops if interval < 0]
     assert st.confirmed
     assert times[0] >= st.confirmed_s
     assert len(set(times)) == len(times)
@@ -181,6 +195,9 @@ def test_unused_streams_are_asked_to_stop_once_each_and_a_refusal_leaves_one_on(
     notes = [e.text for e in service.control.events if e.kind == "streams"]
     assert any("SYS_STATUS not stopped: DENIED" in t for t in notes)
     assert any(t.startswith(f"AHRS still comes after {UNUSED_TRIES} requests") for t in notes)
+    # at release, every stream asked to stop and not refused goes back to its default
+    restored = sorted(msg_id for _, msg_id, interval in stops if interval == 0)
+    assert restored == sorted({WIND, PRESSURE, AHRS, VIBRATION})
 
 
 PORTS = {"ardupilot": (35760, 35765), "px4": (36760, 36765)}
@@ -229,3 +246,17 @@ def test_flown_aircraft_keep_their_streams_when_told_to():
         assert all(not st.stop_asked for st in loop.service._streams.values())
     finally:
         loop.close()
+
+
+def test_no_stop_request_to_a_vehicle_the_service_may_not_command():
+    stops, _, _, on = _fly_peer(seconds=6.0, vehicle=2)
+    assert stops == []
+    assert WIND in on
+
+
+def test_no_stop_requests_with_an_uplink_budget():
+    sc = load_scenario(THESIS / "3d-run1.toml")
+    with pytest.raises(ValueError, match="unbudgeted uplink"):
+        ServiceConfig(params=sc.params, waypoints_m=np.array([[0.0, 600.0, 120.0]]),
+                      origin=ORIGIN, informed=frozenset({1}), stop_unused_streams=True,
+                      uplink_bytes_per_s=5700.0)  # fmt: skip

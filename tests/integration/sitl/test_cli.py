@@ -135,7 +135,8 @@ def test_no_takeoff_prints_the_layout_and_serve_command_then_stops_everything(
     assert code == 0, out
     serve = (f"swarm-guidance serve --connect udpin:127.0.0.1:{base} --connect "
              f"udpin:127.0.0.1:{base + 10} --vehicles 1-2 --autopilot ardupilot "
-             "--take-control --mission MISSION_FILE --informed INFORMED_IDS")  # fmt: skip
+             "--take-control --stop-unused-streams --mission MISSION_FILE "
+             "--informed INFORMED_IDS")  # fmt: skip
     assert f"\n  {serve}\n" in out
     assert f"ground station: listen on UDP {base + 1}, {base + 11}" in out
     assert "stopped every SITL instance" in out

@@ -157,7 +157,7 @@ def test_serve_command_listens_on_every_serial0():
     assert " ".join(cmd) == (
         "swarm-guidance serve --connect udpin:127.0.0.1:14550 --connect udpin:127.0.0.1:14560 "
         "--connect udpin:127.0.0.1:14570 --vehicles 1-3 --autopilot ardupilot --take-control "
-        "--mission MISSION_FILE --informed INFORMED_IDS"
+        "--stop-unused-streams --mission MISSION_FILE --informed INFORMED_IDS"
     )
     one = serve_command(port_layout(1, 20000), mission="field.plan", informed="1")
     assert one[one.index("--vehicles") + 1] == "1"
