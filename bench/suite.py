@@ -307,9 +307,10 @@ def case_service(n_agents: int, seconds: float = 3.0) -> Result:
     return r
 
 
-# A fixed piece of pure-Python work (about 0.2 s on the machines of docs/speed.md).
-_SPIN = ("import time; t = time.perf_counter(); x = sum(range(6_000_000)); "
-         "print(time.perf_counter() - t)")
+# A fixed piece of pure-Python work (about 0.2 s on the machines of docs/speed.md), started
+# at the wall time given as its argument so that the two of a pair start together.
+_SPIN = ("import sys, time; time.sleep(max(0.0, float(sys.argv[1]) - time.time())); "
+         "t = time.perf_counter(); x = sum(range(6_000_000)); print(time.perf_counter() - t)")
 
 
 def two_process_throughput(rounds: int = 3) -> tuple[float, float]:
@@ -318,12 +319,16 @@ def two_process_throughput(rounds: int = 3) -> tuple[float, float]:
     median of ``2 t_alone / t_slower_of_the_pair`` (2 on two free, equal cores). Also the
     median slowdown of the slower of the pair, ``t_slower / t_alone``. On a shared host
     the two cores of a VM need not be two free cores: this is what the fly cases in worker
-    processes can get from them."""
+    processes can get from them. NaN if a measuring process fails."""
 
     def run(k: int) -> list[float]:
-        procs = [subprocess.Popen([sys.executable, "-c", _SPIN], stdout=subprocess.PIPE,
+        start = str(time.time() + 0.3)  # after both interpreters have started
+        procs = [subprocess.Popen([sys.executable, "-c", _SPIN, start], stdout=subprocess.PIPE,
                                   text=True) for _ in range(k)]  # fmt: skip
-        return [float(p.communicate()[0]) for p in procs]
+        outs = [p.communicate()[0] for p in procs]
+        if any(p.returncode for p in procs):
+            return [float("nan")] * k
+        return [float(o) for o in outs]
 
     gains, slow = [], []
     for _ in range(rounds):
