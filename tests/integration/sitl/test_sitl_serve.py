@@ -1,5 +1,6 @@
 """Six real ArduPlane SITL planes flown through a three-leg mission by `serve` (tecs and
-attitude strategies), judged on what the autopilots themselves reported.
+attitude strategies; the attitude run with the unused streams stopped), judged on what the
+autopilots themselves reported.
 
 Skipped unless ``ARDUPLANE_SITL`` names the binary (CI has none; docs/sitl.md says how to
 build one). It flies inside a network namespace of its own, as test_sitl_flight does.
@@ -52,11 +53,17 @@ def test_six_sitl_planes_fly_the_mission_under_serve(tmp_path, request, strategy
              "--informed", "1,4", "--strategy", strategy, "--take-control",
              "--max-bank-deg", "45", "--min-airspeed", "15", "--max-airspeed", "28",
              "--min-altitude", "60", "--max-altitude", "250", "--clock", "vehicles",
-             "--duration", "220", "--out", str(out), "--quiet"],
+             "--duration", "220", "--out", str(out), "--quiet",
+             *(["--stop-unused-streams"] if strategy == "attitude" else [])],
             cwd=ROOT, capture_output=True, text=True, timeout=600,
         )  # fmt: skip
     print(serve.stdout[-3000:])
     assert serve.returncode == 0, serve.stdout[-3000:] + serve.stderr
+    if strategy == "attitude":  # the streams it does not use stopped within the first minute
+        late = _late_counts(out / "service.tlog", after_s=60.0, before_end_s=10.0)
+        assert late.get("SIMSTATE", 0) == 0, late
+        assert late.get("AHRS2", 0) == 0, late
+        assert late["GLOBAL_POSITION_INT"] > 1000, late
     crit = json.loads((out / "criteria.json").read_text())
     times = crit["waypoint_times"]
     assert all(t is not None for t in times), times  # all three waypoints, aircraft rule
@@ -71,3 +78,21 @@ def test_six_sitl_planes_fly_the_mission_under_serve(tmp_path, request, strategy
         rates = np.array([r for t, r in v.rate_hz if t > 5.0])
         # 25 Hz of the vehicles' time asked; the tlog's clock is the wall's, SPEEDUP slower
         assert np.median(rates) / SPEEDUP > 20.0, (sid, np.median(rates))
+
+
+def _late_counts(tlog: Path, after_s: float, before_end_s: float) -> dict[str, int]:
+    """How many of each message from the vehicles the tlog holds from ``after_s`` of its own
+    time on until ``before_end_s`` before its end (at release the streams are set back)."""
+    from pymavlink import mavutil
+
+    conn = mavutil.mavlink_connection(str(tlog), dialect="ardupilotmega")
+    seen: list[tuple[float, str]] = []
+    while (m := conn.recv_match()) is not None:
+        if m.get_srcSystem() != 255:
+            seen.append((getattr(m, "_timestamp", 0.0), m.get_type()))
+    first, last = seen[0][0], seen[-1][0]
+    counts: dict[str, int] = {}
+    for t, kind in seen:
+        if first + after_s <= t <= last - before_end_s:
+            counts[kind] = counts.get(kind, 0) + 1
+    return counts
