@@ -336,24 +336,16 @@ class MavLinks:
         for msg_id, hz in ((mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, rate_hz),
                            (mav.MAVLINK_MSG_ID_VFR_HUD, slow),
                            (mav.MAVLINK_MSG_ID_ATTITUDE, slow)):  # fmt: skip
-            self.send(mav.MAVLink_command_long_message(
-                target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id),
-                float(int(1e6 / hz)), 0, 0, 0, 0, 0), target_system)  # fmt: skip
+            self.set_message_interval(target_system, msg_id, float(int(1e6 / hz)))
         if groups:
             self.request_stream_groups(target_system, rate_hz)
 
-    def stop_stream(self, target_system: int, msg_id: int) -> None:
-        """Ask a vehicle to stop streaming message ``msg_id`` on this link
-        (SET_MESSAGE_INTERVAL with interval -1; rates are per link on ArduPlane and PX4)."""
+    def set_message_interval(self, target_system: int, msg_id: int, interval_us: float) -> None:
+        """SET_MESSAGE_INTERVAL of message ``msg_id`` on this link: ``interval_us`` between
+        two, -1 to stop it, 0 for the vehicle's default rate (rates are per link on ArduPlane
+        and PX4)."""
         self.send(mav.MAVLink_command_long_message(
-            target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), -1.0,
-            0, 0, 0, 0, 0), target_system)  # fmt: skip
-
-    def restore_stream(self, target_system: int, msg_id: int) -> None:
-        """Set message ``msg_id`` back to the vehicle's default rate on this link
-        (SET_MESSAGE_INTERVAL with interval 0)."""
-        self.send(mav.MAVLink_command_long_message(
-            target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), 0.0,
+            target_system, 1, mav.MAV_CMD_SET_MESSAGE_INTERVAL, 0, float(msg_id), interval_us,
             0, 0, 0, 0, 0), target_system)  # fmt: skip
 
     def request_stream_groups(self, target_system: int, rate_hz: float) -> None:

@@ -395,6 +395,13 @@ class StreamState:
     #: Message ids whose stop request was refused (nothing to set back at release).
     refused: set[int] = field(default_factory=set)
 
+    def forget_stops(self) -> None:
+        """Start the stop requests afresh: the vehicle's rates were reset (a reboot, or its
+        telemetry asked for again), so what was stopped may stream again."""
+        self.unused.clear()
+        self.stop_asked.clear()
+        self.stop_pending = None
+
 
 #: Upper bounds of a MAVLink 2 frame: header 10, checksum 2, signature 13 bytes.
 FRAME_OVERHEAD, SIGNATURE_BYTES = 12, 13
@@ -585,7 +592,7 @@ class GuidanceService:
                 self.control.status_text(sysid, int(msg.severity), text, now)
                 self.counters.failsafes += len(self.control.events) - before > 0
             return
-        if kind not in ("GLOBAL_POSITION_INT", "VFR_HUD", "ATTITUDE"):
+        if kind not in _TRACK_KINDS:
             if (self.config.stop_unused_streams and kind not in NOT_STREAMS
                     and kind not in USED_STREAMS and msg.get_srcComponent() == 1):
                 # the autopilot's own streams only (a camera or gimbal with the vehicle's id
@@ -621,9 +628,7 @@ class GuidanceService:
                 self.control.reboot(sysid, now)
                 st = self._streams.get(sysid)
                 if st is not None:  # a rebooted autopilot streams its defaults again
-                    st.unused.clear()
-                    st.stop_asked.clear()
-                    st.stop_pending = None
+                    st.forget_stops()
         elif kind == "VFR_HUD":
             tr.update_airspeed(float(msg.airspeed), now)
         else:
@@ -757,10 +762,7 @@ class GuidanceService:
         st.groups = st.groups or st.tries > 0
         self.links.request_streams(tr.system_id, want, groups=st.groups)
         st.requested_s, st.tries = now, st.tries + 1
-        # the rates were lost (or never set): what was stopped may stream again
-        st.unused.clear()
-        st.stop_asked.clear()
-        st.stop_pending = None
+        st.forget_stops()  # the rates were lost (or never set)
         if st.tries == STREAM_WARN_TRIES:
             self.control.note(now, tr.system_id, "streams",
                               f"asked {st.tries} times for {want:g} Hz; position arrives at "
@@ -789,7 +791,7 @@ class GuidanceService:
                 self.control.note(now, sid, "streams", f"{name} still comes after {tries} "
                                   "requests to stop it: left on")  # fmt: skip
                 continue
-            self.links.stop_stream(sid, msg_id)
+            self.links.set_message_interval(sid, msg_id, -1.0)
             st.stop_asked[msg_id] = (tries + 1, now)
             st.stop_pending = (msg_id, now)
             return
@@ -800,7 +802,7 @@ class GuidanceService:
         for sid, st in self._streams.items():
             for msg_id in st.stop_asked:
                 if msg_id not in st.refused:
-                    self.links.restore_stream(sid, msg_id)
+                    self.links.set_message_interval(sid, msg_id, 0.0)
             st.stop_asked.clear()
             st.stop_pending = None
 

@@ -11,20 +11,16 @@ which cannot run here.
 from __future__ import annotations
 
 import os
-import socket
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from swarm_guidance.scenario import load_scenario
-from swarm_guidance.service.adapters import make_adapter
-from swarm_guidance.service.link import MavLinks
-from swarm_guidance.service.service import GuidanceService, ServiceConfig
+from swarm_guidance.service.service import GuidanceService
+from tests.integration.service.scripted_vehicle import scripted_vehicle
 
 pytestmark = pytest.mark.timeout(120)
 
@@ -38,17 +34,8 @@ def _fly(policy: str, seconds: float = 6.0) -> tuple[list[tuple[float, str]], Gu
     """The service's requests to one vehicle (service time, "interval" or "group") under a
     vehicle ``policy``: "intervals" (accepted), "refused" (UNSUPPORTED, groups work) or
     "silent" (no answer, groups work)."""
-    sc = load_scenario(THESIS / "3d-run1.toml")
-    cfg = ServiceConfig(params=sc.params, waypoints_m=np.array([[0.0, 600.0, 120.0]]),
-                        origin=ORIGIN, informed=frozenset({1}), vehicles=(1,))  # fmt: skip
-    links = MavLinks(["udpin:127.0.0.1:0"])
-    clock = [100.0]
-    service = GuidanceService(cfg, links, make_adapter("ardupilot", "tecs"), lambda: clock[0])
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    sock.setblocking(False)
-    to = links.conns[0].port.getsockname()
-    tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    v = scripted_vehicle()
+    service, links, clock, sock, to, tx = v.service, v.links, v.clock, v.sock, v.to, v.tx
     fast, requests, k = False, [], 0
     try:
         while clock[0] < 100.0 + seconds:
@@ -88,8 +75,7 @@ def _fly(policy: str, seconds: float = 6.0) -> tuple[list[tuple[float, str]], Gu
                             sock.sendto(bytes(tx.command_ack_encode(m.command, result).pack(tx)),
                                         to)  # fmt: skip
     finally:
-        links.close()
-        sock.close()
+        v.close()
     return requests, service
 
 

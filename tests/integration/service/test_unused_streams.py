@@ -12,9 +12,7 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -31,15 +29,12 @@ from flight_sim.mavlink_endpoint import (
     SYSTEM_TIME,
 )
 from swarm_guidance.scenario import load_scenario
-from swarm_guidance.service.adapters import make_adapter
 from swarm_guidance.service.fly import ClosedLoop, FlyOptions
-from swarm_guidance.service.link import MavLinks
 from swarm_guidance.service.service import UNUSED_TRIES, GuidanceService, ServiceConfig
+from tests.integration.service.scripted_vehicle import ORIGIN, THESIS, scripted_vehicle
 
 pytestmark = pytest.mark.timeout(180)
 
-THESIS = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
-ORIGIN = (-35.363261, 149.165230, 584.0)
 STEP_S = 0.01  # the service clock per round
 SET_MESSAGE_INTERVAL = mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL
 WIND = mavlink2.MAVLINK_MSG_ID_WIND
@@ -88,18 +83,8 @@ def _fly_peer(seconds: float = 12.0, vehicle: int | None = None,
     it, and refuses to stop VIBRATION LATE_S after each request. Returns the stop requests
     (service time, message id, interval), every other request kind seen, the service, and
     the streams still on at the end; the service releases the vehicle at the end."""
-    sc = load_scenario(THESIS / "3d-run1.toml")
-    cfg = ServiceConfig(params=sc.params, waypoints_m=np.array([[0.0, 600.0, 120.0]]),
-                        origin=ORIGIN, informed=frozenset({1}), vehicles=(1,),
-                        stop_unused_streams=True, vehicle=vehicle)  # fmt: skip
-    links = MavLinks(["udpin:127.0.0.1:0"])
-    clock = [100.0]
-    service = GuidanceService(cfg, links, make_adapter("ardupilot", "tecs"), lambda: clock[0])
-    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    sock.bind(("127.0.0.1", 0))
-    sock.setblocking(False)
-    to = links.conns[0].port.getsockname()
-    tx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    v = scripted_vehicle(stop_unused_streams=True, vehicle=vehicle)
+    service, links, clock, sock, to, tx = v.service, v.links, v.clock, v.sock, v.to, v.tx
     gimbal = mavlink2.MAVLink(None, srcSystem=1, srcComponent=154)
     on = {WIND, SYS, AHRS, PRESSURE, VIBRATION, TIMESYNC}
     stops: list[tuple[float, int]] = []
@@ -164,8 +149,7 @@ def _fly_peer(seconds: float = 12.0, vehicle: int | None = None,
                     elif m.get_type() != "HEARTBEAT":
                         others.append(m.get_type())
     finally:
-        links.close()
-        sock.close()
+        v.close()
     return stops, others, service, on
 
 

@@ -80,6 +80,17 @@ def test_attitude_target_with_its_quaternion_in_line_frames_as_pymavlink(t, q, t
     assert plan.frame(ours, (t, *q, 0.0, 0.0, 0.0, thr, 0b111)) == want
 
 
+def _state(x: np.ndarray) -> AircraftState:
+    """An AircraftState of ``x`` (n, 16): position, velocity, lat, lon, alt, attitude, rates,
+    airspeed (throttle a tenth of it)."""
+    return AircraftState(
+        time_s=1.0, pos_enu_m=x[:, 0:3], vel_enu_mps=x[:, 3:6], lat_deg=x[:, 6],
+        lon_deg=x[:, 7], alt_m=x[:, 8], roll_rad=x[:, 9], pitch_rad=x[:, 10],
+        yaw_rad=x[:, 11], p_rps=x[:, 12], q_rps=x[:, 13], r_rps=x[:, 14],
+        airspeed_mps=x[:, 15], throttle=x[:, 15] / 10.0,
+    )  # fmt: skip
+
+
 class _Sim:
     def __init__(self, state: AircraftState, serviced_rows: slice | None = None) -> None:
         self._state = state
@@ -100,12 +111,7 @@ values = st.one_of(
 @given(st.integers(1, 6).flatmap(lambda n: arrays(np.float64, (n, 16), elements=values)))
 def test_the_telemetry_table_holds_the_integers_and_floats_of_each_value_taken_alone(x):
     n = x.shape[0]
-    state = AircraftState(
-        time_s=1.0, pos_enu_m=x[:, 0:3], vel_enu_mps=x[:, 3:6], lat_deg=x[:, 6],
-        lon_deg=x[:, 7], alt_m=x[:, 8], roll_rad=x[:, 9], pitch_rad=x[:, 10],
-        yaw_rad=x[:, 11], p_rps=x[:, 12], q_rps=x[:, 13], r_rps=x[:, 14],
-        airspeed_mps=x[:, 15], throttle=x[:, 15] / 10.0,
-    )  # fmt: skip
+    state = _state(x)
     rows = _telemetry_rows(state, 0, n)
     i32_ = 2**31 - 1
     for i in range(n):
@@ -141,12 +147,7 @@ def test_a_table_of_the_serviced_rows_holds_what_the_table_of_all_holds(case):
     x, lo, length, index = case
     n = x.shape[0]
     hi = min(lo + length, n)
-    state = AircraftState(
-        time_s=1.0, pos_enu_m=x[:, 0:3], vel_enu_mps=x[:, 3:6], lat_deg=x[:, 6],
-        lon_deg=x[:, 7], alt_m=x[:, 8], roll_rad=x[:, 9], pitch_rad=x[:, 10],
-        yaw_rad=x[:, 11], p_rps=x[:, 12], q_rps=x[:, 13], r_rps=x[:, 14],
-        airspeed_mps=x[:, 15], throttle=x[:, 15] / 10.0,
-    )  # fmt: skip
+    state = _state(x)
     every = _telemetry_rows(state, 0, n)
     part = _telemetry_rows(state, lo, hi)
     assert len(part) == hi - lo
