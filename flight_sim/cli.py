@@ -83,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--base-port", type=int, default=5760, help="UDP port of aircraft 1")
     ap.add_argument("--out", action="append", default=[], help="udp:HOST:PORT, repeatable")
     ap.add_argument(
+        "--shared-port",
+        action="store_true",
+        help="every aircraft on the one port --base-port, as behind a MAVLink router (a client "
+        "reaches each by its system id; ground-station links keep a port each)",
+    )
+    ap.add_argument(
         "--gcs",
         type=int,
         metavar="PORT",
@@ -205,6 +211,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             armed=not args.disarmed,
             gcs_base_port=args.gcs,
             autopilot=args.autopilot,
+            shared_port=args.shared_port,
         )
         runner = SwarmRunner(sim, config)
     except (FlightSimError, OSError) as exc:
@@ -216,10 +223,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         gcs = ""
         if args.gcs is not None:
             gcs = f", ground-station links on {args.gcs}..{args.gcs + 10 * (n - 1)}"
+        ports = f"{args.base_port}..{args.base_port + 10 * (n - 1)} (step 10)"
+        if args.shared_port:
+            ports = f"{args.base_port} (shared, system ids 1..{n})"
         print(
             f"flight-sim: {n} x {args.aircraft} about {home[0]:.6f},{home[1]:.6f},{home[2]:.1f}; "
-            f"aircraft 1..{n} on udp 127.0.0.1:{args.base_port}..{args.base_port + 10 * (n - 1)}"
-            f" (step 10){gcs}; speedup {args.speedup}",
+            f"aircraft 1..{n} on udp 127.0.0.1:{ports}{gcs}; speedup {args.speedup}",
             flush=True,
         )
 

@@ -19,6 +19,7 @@ another system id, and (with a signing key) unsigned or badly signed messages.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import hashlib
 import math
@@ -179,6 +180,11 @@ class _Telemetry(NamedTuple):
 MAX_DATAGRAM = 1200
 """Bytes of MAVLink packets gathered into one UDP datagram at most (below common MTUs)."""
 
+SHARED_RCVBUF_BYTES = 1 << 20
+"""Receive buffer of a :class:`SharedPort`'s socket, bytes (the kernel caps it at
+net.core.rmem_max): room for what a service sends a few hundred aircraft in one tick even one
+message a datagram."""
+
 SIGNING_EPOCH = 1420070400
 """MAVLink 2 signing timestamps count 10 µs units from 2015-01-01."""
 
@@ -292,6 +298,129 @@ class SharedMission:
         return replies
 
 
+class SharedPort:
+    """One UDP port for the first links of several aircraft, as a MAVLink router or a mesh
+    radio puts many vehicles on one link: a ground service talks to all of them through one
+    socket, and each aircraft's endpoint still answers, streams and signs as its own.
+
+    :meth:`read` takes every datagram waiting, decodes it once and gives each message to the
+    endpoint it is for (its ``target_system``; a message without one, or with 0, to every
+    endpoint), which handles it at its next :meth:`MavlinkEndpoint.poll`. What the endpoints
+    send is gathered per address and goes out at :meth:`flush`, several endpoints' packets in
+    one datagram of at most :data:`MAX_DATAGRAM` bytes.
+
+    What cannot be given to an endpoint is counted here: ``bad_bytes`` (undecodable input),
+    ``rejected_signature`` and ``other_system`` (a target no endpoint of the port has).
+
+    Args:
+        port: UDP port to listen on.
+        host: address to bind (127.0.0.1 by default).
+        key: MAVLink 2 signing key; with one, unsigned input is rejected (the endpoints sign
+            their own output).
+    """
+
+    def __init__(self, port: int, host: str = "127.0.0.1", key: bytes | None = None) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.setblocking(False)
+        self.sock.bind((host, port))
+        with contextlib.suppress(OSError):  # a tick's setpoints for every aircraft at once
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SHARED_RCVBUF_BYTES)
+        self.address: Address = self.sock.getsockname()
+        self.mav = mavlink.MAVLink(None, srcSystem=0, srcComponent=0)
+        self.mav.robust_parsing = True
+        if key is not None:  # input checked as each endpoint would (its output it signs)
+            self.mav.signing.secret_key = key
+            now = max(time.time(), SIGNING_EPOCH)
+            self.mav.signing.timestamp = int((now - SIGNING_EPOCH) * 1e5)
+        self._decoder = DatagramDecoder(self.mav)
+        self.endpoints: list[MavlinkEndpoint] = []
+        self._by_id: dict[int, MavlinkEndpoint] = {}
+        self._out: dict[Address, bytearray] = {}
+        self.datagrams = 0
+        """Datagrams read."""
+        self.bad_bytes = 0
+        self.rejected_signature = 0
+        self.other_system = 0
+
+    def fileno(self) -> int:
+        """The socket's file descriptor, for ``select``."""
+        return self.sock.fileno()
+
+    def attach(self, endpoint: MavlinkEndpoint) -> None:
+        """Serve ``endpoint``'s link on this port (:class:`MavlinkEndpoint` does it)."""
+        self.endpoints.append(endpoint)
+        self._by_id = {}
+
+    def close(self) -> None:
+        self.sock.close()
+
+    def _endpoint(self, system_id: int) -> MavlinkEndpoint | None:
+        ep = self._by_id.get(system_id)
+        if ep is None or ep.ap.system_id != system_id:
+            # first use, or a SYSID_THISMAV changed: look again at every endpoint's own id
+            self._by_id = {e.ap.system_id: e for e in self.endpoints}
+            ep = self._by_id.get(system_id)
+        return ep
+
+    def read(self) -> int:
+        """Take every datagram waiting and hand its messages to their endpoints; returns how
+        many datagrams."""
+        n = 0
+        while True:
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                break  # e.g. ICMP port unreachable reported on a later call
+            n += 1
+            self.datagrams += 1
+            try:
+                msgs = self._decoder.decode(data)
+            except Exception:
+                self.bad_bytes += len(data)
+                continue
+            for msg in msgs:
+                if msg.get_type() == "BAD_DATA":
+                    reason = str(getattr(msg, "reason", ""))
+                    if "signature" in reason.lower():
+                        self.rejected_signature += 1
+                    else:
+                        self.bad_bytes += len(msg.get_msgbuf())
+                    continue
+                target = getattr(msg, "target_system", 0)
+                if not target:
+                    for each in self.endpoints:
+                        each.inbox.append((msg, addr))
+                    continue
+                ep = self._endpoint(target)
+                if ep is None:
+                    self.other_system += 1
+                else:
+                    ep.inbox.append((msg, addr))
+        return n
+
+    def queue(self, data: bytes, addr: Address) -> None:
+        """Send ``data`` (one endpoint's packets) to ``addr`` at the next :meth:`flush`."""
+        out = self._out.get(addr)
+        if out is None:
+            out = self._out[addr] = bytearray()
+        elif len(out) + len(data) > MAX_DATAGRAM:
+            with contextlib.suppress(OSError):
+                self.sock.sendto(out, addr)
+            out.clear()
+        out += data
+
+    def flush(self) -> None:
+        """Send what was queued, one datagram per address (or more, each of at most
+        :data:`MAX_DATAGRAM` bytes)."""
+        for addr, out in self._out.items():
+            if out:
+                with contextlib.suppress(OSError):  # nobody listening there (yet)
+                    self.sock.sendto(out, addr)
+                out.clear()
+
+
 class MavlinkEndpoint:
     """MAVLink endpoint of one aircraft on ``host:port`` (UDP).
 
@@ -303,8 +432,9 @@ class MavlinkEndpoint:
 
     Args:
         autopilot: the aircraft's autopilot.
-        port: UDP port to listen on.
-        host: address to bind (127.0.0.1 by default).
+        port: UDP port to listen on, or a :class:`SharedPort` this link is one of (whose
+            :meth:`SharedPort.read` and :meth:`SharedPort.flush` its owner calls).
+        host: address to bind (127.0.0.1 by default; not with a shared port).
         outs: extra addresses that always receive the telemetry (a ground station on 14550).
         key: MAVLink 2 signing key; with one, unsigned input is rejected and output signed.
         stream_rate_hz: default rate of every streamed message, Hz; None: ArduPlane's own
@@ -320,7 +450,7 @@ class MavlinkEndpoint:
     def __init__(
         self,
         autopilot: Autopilot,
-        port: int,
+        port: int | SharedPort,
         host: str = "127.0.0.1",
         outs: Sequence[Address] = (),
         key: bytes | None = None,
@@ -330,10 +460,18 @@ class MavlinkEndpoint:
         link_id: int = 0,
     ) -> None:
         self.ap = autopilot
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.sock.bind((host, port))
+        #: The port this link shares with other aircraft's (None: a socket of its own).
+        self.shared: SharedPort | None = port if isinstance(port, SharedPort) else None
+        if self.shared is not None:
+            self.sock = self.shared.sock
+            self.shared.attach(self)
+        else:
+            self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            self.sock.setblocking(False)
+            self.sock.bind((host, port))
         self.address: Address = self.sock.getsockname()
+        #: Messages its shared port read for it, not handled yet (:meth:`poll` handles them).
+        self.inbox: collections.deque[tuple[Any, Address]] = collections.deque()
         self.outs = list(outs)
         self.peer: Address | None = None
         self.mav = mavlink.MAVLink(None, srcSystem=autopilot.system_id, srcComponent=1)
@@ -376,10 +514,21 @@ class MavlinkEndpoint:
     def close(self) -> None:
         """Close the socket (and stop taking the autopilot's notices)."""
         self.ap.unsubscribe(self._notices)
-        self.sock.close()
+        if self.shared is None:
+            self.sock.close()
 
     def poll(self, now_s: float) -> int:
-        """Read and handle every datagram waiting; returns how many."""
+        """Read and handle every datagram waiting; returns how many. On a shared port: handle
+        the messages the port read for this link (:attr:`inbox`); returns how many."""
+        if self.shared is not None:
+            inbox = self.inbox
+            n = len(inbox)
+            while inbox:
+                msg, addr = inbox.popleft()
+                self._take(msg, addr, now_s)
+            if n:
+                self.flush()  # replies go out with the port's next flush
+            return n
         n = 0
         while True:
             try:
@@ -410,13 +559,16 @@ class MavlinkEndpoint:
                 else:
                     self.ap.counters.bad_bytes += len(msg.get_msgbuf())
                 continue
-            self.received += 1
-            self.peer = addr
-            try:
-                self.handle(msg, now_s)
-            except Exception as exc:  # input from the network never stops the vehicle
-                self.ap.counters.handler_errors += 1
-                self.last_error = f"{msg.get_type()}: {exc!r}"
+            self._take(msg, addr, now_s)
+
+    def _take(self, msg: Any, addr: Address, now_s: float) -> None:
+        self.received += 1
+        self.peer = addr
+        try:
+            self.handle(msg, now_s)
+        except Exception as exc:  # input from the network never stops the vehicle
+            self.ap.counters.handler_errors += 1
+            self.last_error = f"{msg.get_type()}: {exc!r}"
 
     def _for_me(self, msg: Any) -> bool:
         ts = getattr(msg, "target_system", None)
@@ -651,6 +803,10 @@ class MavlinkEndpoint:
             return
         data = bytes(self._out)
         self._out.clear()
+        if self.shared is not None:
+            for addr in ([self.peer] if self.peer else []) + self.outs:
+                self.shared.queue(data, addr)
+            return
         for addr in ([self.peer] if self.peer else []) + self.outs:
             with contextlib.suppress(OSError):  # nobody listening there (yet)
                 self.sock.sendto(data, addr)

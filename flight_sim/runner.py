@@ -17,14 +17,14 @@ from __future__ import annotations
 import math
 import select
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from flight_sim.autopilot import LOITER, Autopilot, PX4Autopilot
 from flight_sim.errors import ConfigError
-from flight_sim.mavlink_endpoint import Address, MavlinkEndpoint
+from flight_sim.mavlink_endpoint import Address, MavlinkEndpoint, SharedPort
 from flight_sim.rings import RingStart
 from flight_sim.sim import FlightSim, Wind
 
@@ -61,15 +61,20 @@ class RunnerConfig:
     #: Aircraft i's system id is first_system_id + i: a process serving aircraft k.. of a
     #: larger swarm (``swarm-guidance fly --aircraft-processes``) gives them their ids in it.
     first_system_id: int = 1
+    #: Every aircraft's first link on the one UDP port ``base_port``, as behind a MAVLink
+    #: router (:class:`~flight_sim.mavlink_endpoint.SharedPort`): a client reaches them all
+    #: there, each by its system id. The ground-station links keep a port each.
+    shared_port: bool = False
 
 
 class SwarmRunner:
     """``sim``'s aircraft, each behind its own MAVLink endpoint.
 
     Aircraft ``i`` has system id ``config.first_system_id + i`` (``i + 1`` by default) and
-    listens on ``host:(base_port + port_step i)``
-    (``endpoints[i]``) and, with ``config.gcs_base_port``, on ``host:(gcs_base_port +
-    port_step i)`` too (``gcs_endpoints[i]``, its ground-station link).
+    listens on ``host:(base_port + port_step i)`` (``endpoints[i]``; with
+    ``config.shared_port`` all on ``host:base_port``, :attr:`ports`) and, with
+    ``config.gcs_base_port``, on ``host:(gcs_base_port + port_step i)`` too
+    (``gcs_endpoints[i]``, its ground-station link).
 
     Raises:
         ConfigError: the ground-station ports overlap the first links' ports or run past
@@ -93,12 +98,16 @@ class SwarmRunner:
         self.gcs_endpoints: list[MavlinkEndpoint] = []
         """Aircraft i's ground-station link at index i; empty when there are none."""
         self._links: list[MavlinkEndpoint] = []  # every endpoint, first links then the GCS'
+        self.ports: list[SharedPort] = []
+        """The shared port of the first links (``config.shared_port``), else none."""
         try:
+            if config.shared_port:
+                self.ports.append(SharedPort(config.base_port, host=config.host, key=config.key))
             for i, ap in enumerate(self.autopilots):
                 self.endpoints.append(
                     MavlinkEndpoint(
                         ap,
-                        config.base_port + config.port_step * i,
+                        self.ports[0] if self.ports else config.base_port + config.port_step * i,
                         host=config.host,
                         outs=config.outs,
                         key=config.key,
@@ -180,6 +189,13 @@ class SwarmRunner:
         """Close every socket."""
         for ep in self.endpoints + self.gcs_endpoints:
             ep.close()
+        for port in self.ports:
+            port.close()
+
+    @property
+    def selectables(self) -> list[SharedPort | MavlinkEndpoint]:
+        """What to wait on for input: the shared ports and the endpoints of their own."""
+        return [*self.ports, *(ep for ep in self._links if ep.shared is None)]
 
     def stop(self) -> None:
         """Make :meth:`run` return after its current step."""
@@ -188,18 +204,25 @@ class SwarmRunner:
     def io(self) -> None:
         """Read sockets, run the autopilots' slow logic, send due telemetry."""
         now = self.sim.time_s
-        ready: Sequence[MavlinkEndpoint] = self._links
-        if len(self._links) > 1:
-            r, _, _ = select.select(self._links, [], [], 0)
-            ready = r
-        for ep in ready:
-            ep.poll(now)
+        waits = self.selectables
+        ready: set[SharedPort | MavlinkEndpoint] = set(waits)
+        if len(waits) > 1:
+            r, _, _ = select.select(waits, [], [], 0)
+            ready = set(r)
+        for port in self.ports:
+            if port in ready:
+                port.read()
+        for ep in self._links:  # in link order, whatever port they are on
+            if ep.inbox if ep.shared is not None else ep in ready:
+                ep.poll(now)
         for ap in self.autopilots:
             ap.tick(now)
         for ep in self._links:
             ep.tick(now)
             ep.send_due(now)
             ep.flush()
+        for port in self.ports:
+            port.flush()
 
     def run(
         self,
@@ -223,7 +246,7 @@ class SwarmRunner:
                 # Pace: simulated time runs speedup times the wall clock; wait on the sockets.
                 ahead = (sim.time_s - sim0) / cfg.speedup - (time.monotonic() - wall0)
                 if ahead > 0 and self._links:
-                    select.select(self._links, [], [], ahead)
+                    select.select(self.selectables, [], [], ahead)
                 elif ahead > 0:
                     time.sleep(ahead)
             now = time.monotonic()
@@ -262,6 +285,10 @@ class SwarmRunner:
             out["other_sysid"] += c.other_system
             out["bad_signature"] += c.rejected_signature
             out["refused"] += c.refused_setpoints + c.handler_errors
+        for port in self.ports:  # what reached no aircraft
+            out["bad_bytes"] += port.bad_bytes
+            out["other_sysid"] += port.other_system
+            out["bad_signature"] += port.rejected_signature
         return out
 
 

@@ -338,12 +338,12 @@ def pack(mav: Any, msg: Any) -> bytes:
     return buf
 
 
-def send(mav: Any, msg: Any) -> bytes:
+def send(mav: Any, msg: Any, write: Callable[[bytes], object] | None = None) -> bytes:
     """What pymavlink's ``MAVLink.send(msg)`` does, with the frame made by :func:`pack`:
-    written to ``mav.file``, the sequence number and counters moved on, the send callback
-    called. Returns the frame."""
+    written to ``mav.file`` (or given to ``write``), the sequence number and counters moved
+    on, the send callback called. Returns the frame."""
     buf = pack(mav, msg)
-    mav.file.write(buf)
+    (mav.file.write if write is None else write)(buf)
     mav.seq = (mav.seq + 1) % 256
     mav.total_packets_sent += 1
     mav.total_bytes_sent += len(buf)

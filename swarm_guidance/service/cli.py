@@ -109,6 +109,7 @@ def _fly(args: argparse.Namespace) -> int:
         signing_key=read_signing_key(args.signing_key) if args.signing_key else None,
         rejoin=_rejoin(args), command_lead_s=args.command_lead,
         airframe_limits=args.airframe_limits, aircraft_processes=args.aircraft_processes,
+        shared_port=not args.port_per_aircraft,
     )  # fmt: skip
     out = Path(args.out)
     flown_dir = out / "flown" if args.compare else out
@@ -634,7 +635,11 @@ def register(sub: Any) -> None:
     f.add_argument("--base-port", type=int, default=15760, help="UDP port of aircraft 1")
     f.add_argument("--aircraft-processes", type=int, default=0, metavar="N",
                    help="fly the aircraft in N worker processes, in parallel (default 0: in "
-                        "this process); the same ports and records")  # fmt: skip
+                        "this process); the same records")  # fmt: skip
+    f.add_argument("--port-per-aircraft", action="store_true",
+                   help="a UDP port and a service link per aircraft, as one SITL instance "
+                        "each (default: each process's aircraft behind one port, as behind a "
+                        "MAVLink router); the same records")  # fmt: skip
     f.add_argument("--duration", type=float, help="override the scenario's duration, s")
     f.add_argument("--signing-key", help="sign the links with this key or passphrase file")
     f.add_argument("--compare", action="store_true",

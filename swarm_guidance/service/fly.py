@@ -152,6 +152,11 @@ class FlyOptions:
     #: CPU time, so it pays only on a core the aircraft leave free. None: when this process
     #: may use more cores than the workers and itself (os.sched_getaffinity).
     early_telemetry: bool | None = None
+    #: The aircraft of each process behind one UDP port, as behind a MAVLink router
+    #: (``RunnerConfig.shared_port``): the service has one link per process, each carrying
+    #: its aircraft's messages in datagrams of many packets. False: a port and a link per
+    #: aircraft, as one SITL instance each. The same records either way.
+    shared_port: bool = True
 
     def __post_init__(self) -> None:
         if self.start not in START_KINDS:
@@ -227,7 +232,7 @@ class ClosedLoop:
         self.sc, self.opts = sc, opts
         # telemetry at flight-sim's default rate; the service asks for position faster
         rc = RunnerConfig(base_port=opts.base_port, key=opts.signing_key, speedup=math.inf,
-                          gcs_base_port=opts.gcs_base_port)
+                          gcs_base_port=opts.gcs_base_port, shared_port=opts.shared_port)
         if opts.sim_stream_rate_hz is not None:
             rc = replace(rc, stream_rate_hz=opts.sim_stream_rate_hz)
         pos = sc.initial.R + np.array([0.0, 0.0, opts.altitude_offset_m])
@@ -275,7 +280,13 @@ class ClosedLoop:
             out.mkdir(parents=True, exist_ok=True)
             epoch = time.time()
             self.tlog = TlogWriter(out / "flight.tlog", lambda: epoch + self.time_s)
-        conns = [f"udpout:127.0.0.1:{opts.base_port + 10 * i}" for i in range(n)]
+        if opts.shared_port:  # a link to each process's port: aircraft `first` of its group
+            from swarm_guidance.service.fly_workers import group_slices
+
+            firsts = [f for f, _ in group_slices(n, max(opts.aircraft_processes, 1))]
+        else:
+            firsts = list(range(n))
+        conns = [f"udpout:127.0.0.1:{opts.base_port + 10 * i}" for i in firsts]
         # a ground service is system 255; a companion shares its vehicle's id (component 191)
         source = 255 if opts.vehicle is None else opts.vehicle
         self.links = MavLinks(conns, source_system=source, source_component=191,

@@ -101,7 +101,16 @@ class AircraftGroup:
         eps = r.endpoints[lo:hi]
         gcs = r.gcs_endpoints[lo:hi]
         ready = self.ready(lo, hi)
+        for port in r.ports:  # a shared port's messages wait in their endpoints' inboxes
+            if port.fileno() in ready:
+                port.read()
         for i, ep in enumerate(eps, lo):
+            if ep.shared is not None:
+                if i in cut:
+                    ep.inbox.clear()
+                elif ep.inbox:
+                    ep.poll(now)
+                continue
             if ep.fileno() not in ready:
                 continue
             if i in cut:
@@ -119,6 +128,8 @@ class AircraftGroup:
         for ep in live + gcs:
             ep.tick(now)
             ep.send_due(now)
+        for port in r.ports:
+            port.flush()
 
     def ready(self, lo: int = 0, hi: int | None = None) -> set[int]:
         """File descriptors of aircraft ``lo .. hi - 1``'s sockets with datagrams waiting
@@ -129,8 +140,8 @@ class AircraftGroup:
         poller = self._pollers.get((lo, hi))
         if poller is None or poller[0] != eps:
             p = select.poll()
-            for ep in eps:
-                p.register(ep.fileno(), select.POLLIN)
+            for fd in {ep.fileno() for ep in eps}:  # a shared port's once
+                p.register(fd, select.POLLIN)
             self._pollers[(lo, hi)] = poller = (eps, p)
         return {fd for fd, _ in poller[1].poll(0)}
 

@@ -16,7 +16,7 @@ import select
 import socket
 import struct
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -32,6 +32,9 @@ from swarm_guidance.errors import SwarmGuidanceError
 
 #: Receive buffer asked for on UDP links (the kernel may cap it at net.core.rmem_max).
 RECV_BUFFER_BYTES = 4 * 1024 * 1024
+#: Bytes of MAVLink packets :meth:`MavLinks.batched` gathers into one UDP datagram at most
+#: (below common MTUs, as flight-sim's and ArduPilot's own datagrams).
+MAX_DATAGRAM_BYTES = 1200
 
 
 class LinkError(SwarmGuidanceError, ConnectionError):
@@ -199,6 +202,50 @@ class MavLinks:
         self.source_system = source_system
         self.signed = signing_key is not None
         self.source_component = source_component
+        #: Per UDP link, the packets :meth:`batched` holds back and what takes them (None:
+        #: not batching).
+        self._batch: dict[int, tuple[bytearray, Callable[[bytes], None]]] | None = None
+
+    @contextlib.contextmanager
+    def batched(self) -> Iterator[None]:
+        """Within it, what :meth:`send` sends on a UDP link waits and goes out when it ends,
+        the packets of each link gathered into datagrams of at most
+        :data:`MAX_DATAGRAM_BYTES`: a tick's setpoints in one datagram a link instead of one
+        a message (a MAVLink UDP peer parses every packet of a datagram, as ArduPilot and
+        PX4 send theirs). Within another, it is part of that one."""
+        if self._batch is not None:
+            yield
+            return
+        self._batch = {}
+        try:
+            yield
+        finally:
+            batch, self._batch = self._batch, None
+            for k, (buf, _) in batch.items():
+                if buf:
+                    self.conns[k].write(bytes(buf))
+
+    def _batch_writer(self, k: int) -> Callable[[bytes], None] | None:
+        """What :meth:`send` gives link ``k``'s packet to while batching (None: the link)."""
+        batch = self._batch
+        if batch is None:
+            return None
+        held = batch.get(k)
+        if held is not None:
+            return held[1]
+        conn = self.conns[k]
+        if not isinstance(conn, mavutil.mavudp):
+            return None
+        buf = bytearray()
+
+        def write(packet: bytes) -> None:
+            if buf and len(buf) + len(packet) > MAX_DATAGRAM_BYTES:
+                conn.write(bytes(buf))
+                buf.clear()
+            buf.extend(packet)
+
+        batch[k] = (buf, write)
+        return write
 
     def poll(self) -> list[Any]:
         """All messages waiting on every link (decoded, good ones only), link by link, each
@@ -299,9 +346,10 @@ class MavLinks:
     def send(self, msg: Any, target_system: int | None = None) -> None:
         """Pack (and sign, if signing is on) and send ``msg`` towards ``target_system``."""
         idx = self.route.get(target_system) if target_system is not None else None
-        conns = [self.conns[idx]] if idx is not None else self.conns
+        ks = [idx] if idx is not None else range(len(self.conns))
         sent = False
-        for conn in conns:
+        for k in ks:
+            conn = self.conns[k]
             if isinstance(conn, mavutil.mavudp) and conn.udp_server and not (
                 getattr(conn, "clients", None) or conn.last_address
             ):
@@ -309,7 +357,8 @@ class MavLinks:
                 self.counters.unsent["no peer yet"] += 1
                 continue
             try:
-                buf = mavwire.send(conn.mav, msg)  # pymavlink's send, packed in one pass
+                # pymavlink's send, packed in one pass
+                buf = mavwire.send(conn.mav, msg, self._batch_writer(k))
             except OSError as e:  # e.g. nobody listening yet on a udpout port
                 self.counters.unsent[f"send error: {e.errno}"] += 1
                 continue

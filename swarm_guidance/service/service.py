@@ -1115,24 +1115,25 @@ class GuidanceService:
         valid, bank, pitch = sp.valid.tolist(), sp.bank_rad.tolist(), sp.pitch_rad.tolist()
         speed, climb, alt = sp.airspeed_mps.tolist(), sp.climb_mps.tolist(), sp.altitude_m.tolist()
         air_l, alt_l, origin_alt = air.tolist(), alt_now.tolist(), float(self._ref[2])
-        for j, (k, tr) in enumerate(zip(rows, tracks, strict=True)):
-            if not valid[k]:
-                self.counters.rejected_setpoints += 1
-                continue
-            vs = VehicleSetpoint(
-                bank_rad=bank[k], pitch_rad=pitch[k], airspeed_mps=speed[k],
-                climb_mps=climb[k], altitude_m=alt[k], yaw_rad=float(tr.yaw_rad),
-                airspeed_now_mps=air_l[k], origin_alt_m=origin_alt, altitude_now_m=alt_l[k],
-            )  # fmt: skip
-            if not vs.finite():
-                self.counters.rejected_setpoints += 1
-                continue
-            msgs = self.adapter.setpoint_messages(tr.system_id, vs, now)
-            if self.config.uplink_bytes_per_s is not None:
-                msgs = self._budget.admit(tr.system_id, msgs, now, len(tracks))
-            for m in msgs:
-                self.links.send(m, tr.system_id)
-            sent[j] = self.control.commanded(tr.system_id)
+        with self.links.batched():  # a link's setpoints in one datagram (or a few)
+            for j, (k, tr) in enumerate(zip(rows, tracks, strict=True)):
+                if not valid[k]:
+                    self.counters.rejected_setpoints += 1
+                    continue
+                vs = VehicleSetpoint(
+                    bank_rad=bank[k], pitch_rad=pitch[k], airspeed_mps=speed[k],
+                    climb_mps=climb[k], altitude_m=alt[k], yaw_rad=float(tr.yaw_rad),
+                    airspeed_now_mps=air_l[k], origin_alt_m=origin_alt, altitude_now_m=alt_l[k],
+                )  # fmt: skip
+                if not vs.finite():
+                    self.counters.rejected_setpoints += 1
+                    continue
+                msgs = self.adapter.setpoint_messages(tr.system_id, vs, now)
+                if self.config.uplink_bytes_per_s is not None:
+                    msgs = self._budget.admit(tr.system_id, msgs, now, len(tracks))
+                for m in msgs:
+                    self.links.send(m, tr.system_id)
+                sent[j] = self.control.commanded(tr.system_id)
         return sent
 
     # ------------------------------------------------------------------ shutdown

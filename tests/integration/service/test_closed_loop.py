@@ -146,7 +146,7 @@ def test_with_signing_unsigned_commands_and_telemetry_are_refused(tmp_path):
                 sock.sendto(pos.pack(fake_vehicle), addr)
         if t > 5.0 and "mode" not in seen:
             seen["mode"] = loop.runner.autopilots[0].mode
-            seen["rejected"] = loop.runner.autopilots[0].counters.rejected_signature
+            seen["rejected"] = loop.runner.ignored()["bad_signature"]  # its port counts it
             seen["track2"] = loop.service.tracks[2].fix.position_m.copy()
             seen["truth2"] = loop.sim.state().pos_enu_m[1].copy()
 

@@ -31,7 +31,7 @@ THESIS = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
 
 def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
             gcs_port: int | None = None, key: bytes | None = None,
-            early: bool = False):  # fmt: skip
+            early: bool = False, shared: bool = True):  # fmt: skip
     """A short flight; aircraft 2's link is cut from 2 to 3 s. Returns the run and every
     aircraft's own state after every tick."""
     sc = load_scenario(THESIS / name)
@@ -47,7 +47,7 @@ def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
 
     opts = FlyOptions(duration_s=seconds, base_port=port, tlog=False, gcs_base_port=gcs_port,
                       signing_key=key, aircraft_processes=processes,
-                      early_telemetry=early)  # fmt: skip
+                      early_telemetry=early, shared_port=shared)  # fmt: skip
     return fly(sc, opts, on_tick=on_tick), states
 
 
@@ -105,6 +105,41 @@ def test_aircraft_flown_in_blocks_give_the_same_records(monkeypatch):
         for f in fields(s0):
             _same(getattr(s0, f.name), getattr(s1, f.name), f.name)
     assert differences(whole.recorder.rows, blocks.recorder.rows) == []
+
+
+@pytest.mark.parametrize(("processes", "gcs", "key", "blocks"),
+                         [(0, 25765, bytes(range(32)), False), (2, None, None, False),
+                          (0, None, None, True)])  # fmt: skip
+def test_one_port_per_process_gives_the_records_of_a_port_per_aircraft(
+    monkeypatch, processes, gcs, key, blocks
+):
+    """The aircraft of each process behind one port (the default) against a port and a
+    service link each, with a link cut: in-process signed with ground-station links, in two
+    workers, and in blocks of one. The same trajectories, aircraft states and records, bit for
+    bit."""
+    import flight_sim.sim
+
+    if blocks:
+        monkeypatch.setattr(flight_sim.sim, "BLOCK_AIRCRAFT", 1)
+    one, one_states = _flight("3d-run1.toml", processes, 25760, gcs_port=gcs, key=key)
+    each, each_states = _flight("3d-run1.toml", processes, 25760, gcs_port=gcs, key=key,
+                                shared=False)  # fmt: skip
+    assert one.ticks == each.ticks == 100
+    assert one.active.any()
+    n = one.scenario.n_agents
+    assert len(one.service.links.conns) == max(processes, 1) < n == len(each.service.links.conns)
+    for f in fields(one.trajectory):
+        _same(getattr(one.trajectory, f.name), getattr(each.trajectory, f.name), f.name)
+    _same(one.active, each.active, "active")
+    assert one.bad_messages == each.bad_messages == 0
+    assert one.unsent_messages == each.unsent_messages
+    for s0, s1 in zip(one_states, each_states, strict=True):
+        for f in fields(s0):
+            _same(getattr(s0, f.name), getattr(s1, f.name), f.name)
+    assert differences(one.recorder.rows, each.recorder.rows) == []
+    sent, received = one.service.links.counters.sent, one.service.links.counters.received
+    assert sent == each.service.links.counters.sent
+    assert received == each.service.links.counters.received
 
 
 @pytest.mark.parametrize("observer", [False, True])
@@ -332,15 +367,19 @@ def _our_workers():
     return out
 
 
-def test_a_child_that_cannot_bind_its_port_is_reported_and_none_is_left():
+@pytest.mark.parametrize(("shared", "aircraft"), [(True, 3), (False, 4)])
+def test_a_child_that_cannot_bind_its_port_is_reported_and_none_is_left(shared, aircraft):
+    """The second group's port taken: its shared port (that of its first aircraft, 3), or
+    aircraft 4's own."""
     import socket
 
     sc = load_scenario(THESIS / "2d-run1.toml")
     taken = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    taken.bind(("127.0.0.1", 27760 + 10 * 4))  # aircraft 4, in the second group
+    taken.bind(("127.0.0.1", 27760 + 10 * aircraft))  # in the second group
     try:
         with pytest.raises(AircraftProcessError, match=r"aircraft 3\.\.5"):
-            ClosedLoop(sc, FlyOptions(base_port=27760, tlog=False, aircraft_processes=2))
+            ClosedLoop(sc, FlyOptions(base_port=27760, tlog=False, aircraft_processes=2,
+                                      shared_port=shared))  # fmt: skip
     finally:
         taken.close()
     assert _our_workers() == []
