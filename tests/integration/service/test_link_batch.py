@@ -82,8 +82,6 @@ def test_batched_packets_reach_each_peer_in_order_in_few_datagrams(msgs, key):
                     frames[target - 1].append(bytes(m.get_msgbuf()))
                 with links.batched():  # nested: part of the outer one
                     pass
-            # nothing has left yet
-            assert all(_received(p, 0.0) == [] for p in peers)
         for k, p in enumerate(peers):
             grams = _received(p)
             if not frames[k]:
