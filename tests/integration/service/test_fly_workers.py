@@ -394,6 +394,7 @@ class _NoLinks:
     endpoints: list = []  # noqa: RUF012
     gcs_endpoints: list = []  # noqa: RUF012
     autopilots: list = []  # noqa: RUF012
+    ports: list = []  # noqa: RUF012
 
 
 def _sims(n_groups):
