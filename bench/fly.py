@@ -5,7 +5,8 @@ as ``swarm-guidance fly`` does), first ``warm_s`` simulated seconds (the service
 aircraft and loads its kernel), then ``seconds`` measured. Baselines in the same run: the same
 flight with every datagram decoded by pymavlink's own parser (the codec path before
 :mod:`mission.mavwire`), and the flight model alone (the same aircraft stepped with no MAVLink
-at all, the floor of any flown run).
+at all, the floor of any flown run); a note gives the same flight with a port and a service
+link per aircraft (``FlyOptions.shared_port = False``, the layout before round nine).
 """
 
 from __future__ import annotations
@@ -45,11 +46,14 @@ def _options(n: int, offset: float, processes: int = 0) -> Any:
                       aircraft_processes=processes)  # fmt: skip
 
 
-def _flight(n: int, warm_s: float, seconds: float, one_pass: bool) -> dict[str, Any]:
+def _flight(n: int, warm_s: float, seconds: float, one_pass: bool,
+            shared_port: bool = True) -> dict[str, Any]:  # fmt: skip
+    from dataclasses import replace
+
     from swarm_guidance.service.fly import ClosedLoop
 
     sc, offset = _scenario(n)
-    opts = _options(n, offset)
+    opts = replace(_options(n, offset), shared_port=shared_port)
     before = DatagramDecoder.one_pass_default
     DatagramDecoder.one_pass_default = one_pass
     try:
@@ -125,6 +129,7 @@ def case_fly(n: int, seconds: float, warm_s: float = 3.0) -> Result:
     flight model alone, all in this run."""
     new = _flight(n, warm_s, seconds, one_pass=True)
     old = _flight(n, warm_s, seconds, one_pass=False)
+    each = _flight(n, warm_s, seconds, one_pass=True, shared_port=False)
     model = _model_only(n, seconds)
     target = 10.0 if n <= 45 else 1.0
     r = Result(f"fly, {n} aircraft", n, new["sim_s"], new["wall_s"], old["wall_s"],
@@ -134,6 +139,7 @@ def case_fly(n: int, seconds: float, warm_s: float = 3.0) -> Result:
     r.extra["real_time_cpu"] = round(new["sim_s"] / new["cpu_s"], 2)
     r.extra["real_time_pymavlink_parser"] = round(old["sim_s"] / old["wall_s"], 2)
     r.extra["real_time_model_only"] = round(new["sim_s"] / model, 2)
+    r.extra["real_time_port_per_aircraft"] = round(each["sim_s"] / each["wall_s"], 2)
     r.extra["model_share_of_wall"] = round(model / new["wall_s"], 3)
     r.extra["tick_total_ms"] = round(new["tick_total_ms"], 2)
     r.extra["tick_compute_ms"] = round(new["tick_compute_ms"], 2)

@@ -49,7 +49,7 @@ from flight_sim.autopilot import (
 from flight_sim.streams import StreamSchedule
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
-from mission.mavwire import DatagramDecoder, FramePlan, frame_plan
+from mission.mavwire import DatagramDecoder, FramePlan, frame_plan, signature_verdict
 
 Address = tuple[str, int]
 _Replies = list[mission_protocol.ProtocolMessage]
@@ -180,10 +180,16 @@ class _Telemetry(NamedTuple):
 MAX_DATAGRAM = 1200
 """Bytes of MAVLink packets gathered into one UDP datagram at most (below common MTUs)."""
 
-SHARED_RCVBUF_BYTES = 1 << 20
-"""Receive buffer of a :class:`SharedPort`'s socket, bytes (the kernel caps it at
-net.core.rmem_max): room for what a service sends a few hundred aircraft in one tick even one
-message a datagram."""
+SHARED_RCVBUF_BYTES = 4 << 20
+"""Receive buffer asked for a :class:`SharedPort`'s socket, bytes (the kernel caps it at
+net.core.rmem_max, 212 992 on a stock kernel: some 500 small datagrams on loopback)."""
+
+CLIENT_TIMEOUT_S = 30.0
+"""A :class:`SharedPort` stops sending to a client it has not heard from for this long while
+another spoke since, s (wall clock)."""
+
+MAX_CLIENTS = 8
+"""Clients a :class:`SharedPort` sends to at most (the ones heard last)."""
 
 SIGNING_EPOCH = 1420070400
 """MAVLink 2 signing timestamps count 10 µs units from 2015-01-01."""
@@ -305,41 +311,50 @@ class SharedPort:
 
     :meth:`read` takes every datagram waiting, decodes it once and gives each message to the
     endpoint it is for (its ``target_system``; a message without one, or with 0, to every
-    endpoint), which handles it at its next :meth:`MavlinkEndpoint.poll`. What the endpoints
-    send is gathered per address and goes out at :meth:`flush`, several endpoints' packets in
-    one datagram of at most :data:`MAX_DATAGRAM` bytes.
+    endpoint), which handles it at its next :meth:`MavlinkEndpoint.poll`. With a signing key
+    each endpoint judges the signature of what it is given with its own signing state, as on
+    a port of its own. What the endpoints send goes to every client an endpoint took a
+    message from (:meth:`live_clients`, as a router forwards to all its clients; a port of
+    its own sends to the address heard last), gathered per address, and leaves at
+    :meth:`flush`, several endpoints' packets in one datagram of
+    at most :data:`MAX_DATAGRAM` bytes.
 
-    What cannot be given to an endpoint is counted here: ``bad_bytes`` (undecodable input),
-    ``rejected_signature`` and ``other_system`` (a target no endpoint of the port has).
+    Messages are given out as they are read: a datagram that changes an aircraft's
+    SYSID_THISMAV and then addresses it by its new id has the second message counted as for
+    nobody (an endpoint handles its messages only at its next poll).
+
+    What cannot be given to an endpoint is counted here: ``bad_bytes`` (undecodable input)
+    and ``other_system`` (a target no endpoint of the port has).
 
     Args:
         port: UDP port to listen on.
         host: address to bind (127.0.0.1 by default).
-        key: MAVLink 2 signing key; with one, unsigned input is rejected (the endpoints sign
-            their own output).
     """
 
-    def __init__(self, port: int, host: str = "127.0.0.1", key: bytes | None = None) -> None:
+    def __init__(self, port: int, host: str = "127.0.0.1") -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setblocking(False)
-        self.sock.bind((host, port))
-        with contextlib.suppress(OSError):  # a tick's setpoints for every aircraft at once
+        try:
+            self.sock.setblocking(False)
+            self.sock.bind((host, port))
+        except OSError:
+            self.sock.close()
+            raise
+        with contextlib.suppress(OSError):  # room for a burst (the kernel caps it)
             self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, SHARED_RCVBUF_BYTES)
         self.address: Address = self.sock.getsockname()
+        # no key: each endpoint checks the signatures of its own messages
         self.mav = mavlink.MAVLink(None, srcSystem=0, srcComponent=0)
         self.mav.robust_parsing = True
-        if key is not None:  # input checked as each endpoint would (its output it signs)
-            self.mav.signing.secret_key = key
-            now = max(time.time(), SIGNING_EPOCH)
-            self.mav.signing.timestamp = int((now - SIGNING_EPOCH) * 1e5)
         self._decoder = DatagramDecoder(self.mav)
         self.endpoints: list[MavlinkEndpoint] = []
-        self._by_id: dict[int, MavlinkEndpoint] = {}
+        self._by_id: dict[int, MavlinkEndpoint] | None = None
+        #: Each client heard (its address) and when, ``time.monotonic()``, the newest last.
+        self.clients: dict[Address, float] = {}
+        self._live: list[Address] = []
         self._out: dict[Address, bytearray] = {}
         self.datagrams = 0
         """Datagrams read."""
         self.bad_bytes = 0
-        self.rejected_signature = 0
         self.other_system = 0
 
     def fileno(self) -> int:
@@ -349,23 +364,47 @@ class SharedPort:
     def attach(self, endpoint: MavlinkEndpoint) -> None:
         """Serve ``endpoint``'s link on this port (:class:`MavlinkEndpoint` does it)."""
         self.endpoints.append(endpoint)
-        self._by_id = {}
+        self._by_id = None
+
+    def detach(self, endpoint: MavlinkEndpoint) -> None:
+        """Stop serving ``endpoint`` (its :meth:`MavlinkEndpoint.close` does it)."""
+        if endpoint in self.endpoints:
+            self.endpoints.remove(endpoint)
+        self._by_id = None
 
     def close(self) -> None:
         self.sock.close()
 
-    def _endpoint(self, system_id: int) -> MavlinkEndpoint | None:
-        ep = self._by_id.get(system_id)
-        if ep is None or ep.ap.system_id != system_id:
-            # first use, or a SYSID_THISMAV changed: look again at every endpoint's own id
-            self._by_id = {e.ap.system_id: e for e in self.endpoints}
-            ep = self._by_id.get(system_id)
-        return ep
+    def live_clients(self) -> list[Address]:
+        """The clients the endpoints send to: every one heard in the last
+        :data:`CLIENT_TIMEOUT_S` and the one heard last in any case (one that has gone quiet
+        while nobody else spoke is kept, as a port of its own keeps its peer), oldest first,
+        :data:`MAX_CLIENTS` at most."""
+        return self._live
+
+    def _heard(self, addr: Address) -> None:
+        now = time.monotonic()
+        clients = self.clients
+        if addr not in clients:  # a new client: every aircraft not yet listening answers it
+            for each in self.endpoints:
+                if each.peer is None:
+                    each.peer = addr
+        else:
+            del clients[addr]  # kept in the order last heard
+        clients[addr] = now
+        while len(clients) > MAX_CLIENTS:
+            del clients[next(iter(clients))]
+        old = now - CLIENT_TIMEOUT_S
+        for a in [a for a, t in clients.items() if t < old]:
+            del clients[a]
+        self._live = list(clients)
 
     def read(self) -> int:
         """Take every datagram waiting and hand its messages to their endpoints; returns how
         many datagrams."""
         n = 0
+        by_id = self._by_id
+        looked = False  # the id map looked at again in this read (a miss)
         while True:
             try:
                 data, addr = self.sock.recvfrom(65535)
@@ -380,32 +419,48 @@ class SharedPort:
             except Exception:
                 self.bad_bytes += len(data)
                 continue
+            heard = False  # an endpoint took a message from addr (signed well, with a key)
             for msg in msgs:
                 if msg.get_type() == "BAD_DATA":
-                    reason = str(getattr(msg, "reason", ""))
-                    if "signature" in reason.lower():
-                        self.rejected_signature += 1
-                    else:
-                        self.bad_bytes += len(msg.get_msgbuf())
+                    self.bad_bytes += len(msg.get_msgbuf())
                     continue
                 target = getattr(msg, "target_system", 0)
                 if not target:
                     for each in self.endpoints:
-                        each.inbox.append((msg, addr))
+                        heard = self._give(each, msg, addr) or heard
                     continue
-                ep = self._endpoint(target)
-                if ep is None:
+                ep = None if by_id is None else by_id.get(target)
+                if (ep is None or ep.ap.system_id != target) and not looked:
+                    # first use, or a SYSID_THISMAV changed: every endpoint's own id again
+                    looked = True
+                    by_id = self._by_id = {e.ap.system_id: e for e in self.endpoints}
+                    ep = by_id.get(target)
+                if ep is None or ep.ap.system_id != target:
                     self.other_system += 1
                 else:
-                    ep.inbox.append((msg, addr))
+                    heard = self._give(ep, msg, addr) or heard
+            if heard:
+                self._heard(addr)
         return n
+
+    @staticmethod
+    def _give(ep: MavlinkEndpoint, msg: Any, addr: Address) -> bool:
+        """Put ``msg`` in ``ep``'s inbox if ``ep`` takes it (its signature); whether it did."""
+        if ep.signed:
+            accept, _ = signature_verdict(ep.mav, msg.get_msgbuf(), msg.get_msgId(),
+                                          msg.get_srcSystem(), msg.get_srcComponent())  # fmt: skip
+            if not accept:
+                ep.ap.counters.rejected_signature += 1
+                return False
+        ep.inbox.append((msg, addr))
+        return True
 
     def queue(self, data: bytes, addr: Address) -> None:
         """Send ``data`` (one endpoint's packets) to ``addr`` at the next :meth:`flush`."""
         out = self._out.get(addr)
         if out is None:
             out = self._out[addr] = bytearray()
-        elif len(out) + len(data) > MAX_DATAGRAM:
+        elif out and len(out) + len(data) > MAX_DATAGRAM:
             with contextlib.suppress(OSError):
                 self.sock.sendto(out, addr)
             out.clear()
@@ -516,6 +571,9 @@ class MavlinkEndpoint:
         self.ap.unsubscribe(self._notices)
         if self.shared is None:
             self.sock.close()
+        else:
+            self.shared.detach(self)
+            self.inbox.clear()
 
     def poll(self, now_s: float) -> int:
         """Read and handle every datagram waiting; returns how many. On a shared port: handle
@@ -803,8 +861,8 @@ class MavlinkEndpoint:
             return
         data = bytes(self._out)
         self._out.clear()
-        if self.shared is not None:
-            for addr in ([self.peer] if self.peer else []) + self.outs:
+        if self.shared is not None:  # to every client of the port, as a router does
+            for addr in self.shared.live_clients() + self.outs:
                 self.shared.queue(data, addr)
             return
         for addr in ([self.peer] if self.peer else []) + self.outs:

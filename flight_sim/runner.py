@@ -102,7 +102,7 @@ class SwarmRunner:
         """The shared port of the first links (``config.shared_port``), else none."""
         try:
             if config.shared_port:
-                self.ports.append(SharedPort(config.base_port, host=config.host, key=config.key))
+                self.ports.append(SharedPort(config.base_port, host=config.host))
             for i, ap in enumerate(self.autopilots):
                 self.endpoints.append(
                     MavlinkEndpoint(
@@ -288,7 +288,6 @@ class SwarmRunner:
         for port in self.ports:  # what reached no aircraft
             out["bad_bytes"] += port.bad_bytes
             out["other_sysid"] += port.other_system
-            out["bad_signature"] += port.rejected_signature
         return out
 
 

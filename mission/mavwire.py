@@ -166,35 +166,15 @@ class DatagramDecoder:
             msgbuf = bytearray(data[start:end])
             mlen, iflags, cflags, seq, src_sys, src_comp = data[start + 1 : start + 7]
             signed = bool(iflags & _SIGNED)
-            if signed:
-                sig.sig_count += 1
             sig_ok = False
             if keyed:
-                accept = False
-                if signed:
-                    sig_ok = bool(mav.check_signature(msgbuf, src_sys, src_comp))
-                    accept = sig_ok
-                    if sig_ok:
-                        sig.goodsig_count += 1
-                    else:
-                        sig.badsig_count += 1
-                    if not accept and sig.allow_unsigned_callback is not None:
-                        accept = sig.allow_unsigned_callback(mav, msg_id)
-                        if accept:
-                            sig.unsigned_count += 1
-                        else:
-                            sig.reject_count += 1
-                elif sig.allow_unsigned_callback is not None:
-                    accept = sig.allow_unsigned_callback(mav, msg_id)
-                    if accept:
-                        sig.unsigned_count += 1
-                    else:
-                        sig.reject_count += 1
+                accept, sig_ok = signature_verdict(mav, msgbuf, msg_id, src_sys, src_comp)
                 if not accept:
-                    mav.total_receive_errors += 1
                     mav.total_packets_received += 1
                     out.append(mavlink.MAVLink_bad_data(msgbuf, "Invalid signature"))
                     continue
+            elif signed:
+                sig.sig_count += 1
             tail = 2 + (_SIG_LEN if signed else 0)
             payload = data[start + 10 : start + 10 + mlen]
             if mlen < plan.size:
@@ -232,6 +212,35 @@ class DatagramDecoder:
 
     leftover = False
     """Whether the last datagram that took pymavlink's parser ended in a partial frame."""
+
+
+def signature_verdict(mav: Any, msgbuf: bytes | bytearray, msg_id: int, src_sys: int,
+                      src_comp: int) -> tuple[bool, bool]:  # fmt: skip
+    """Whether ``mav`` (which holds a signing key) accepts the frame ``msgbuf``, and whether
+    its signature is good, by pymavlink's rules: a signed frame by ``mav.check_signature``
+    (its stream timestamps and clock move on), an unsigned one, or one badly signed, only if
+    ``allow_unsigned_callback`` lets it in; pymavlink's signing counters as its parser keeps
+    them. A frame decoded without the key (a port several receivers share) is judged so for
+    each of them."""
+    sig = mav.signing
+    signed = len(msgbuf) > 2 and msgbuf[0] == _V2 and bool(msgbuf[2] & _SIGNED)
+    sig_ok = accept = False
+    if signed:
+        sig.sig_count += 1
+        sig_ok = accept = bool(mav.check_signature(msgbuf, src_sys, src_comp))
+        if sig_ok:
+            sig.goodsig_count += 1
+        else:
+            sig.badsig_count += 1
+    if not accept and sig.allow_unsigned_callback is not None:
+        accept = bool(sig.allow_unsigned_callback(mav, msg_id))
+        if accept:
+            sig.unsigned_count += 1
+        else:
+            sig.reject_count += 1
+    if not accept:
+        mav.total_receive_errors += 1
+    return accept, sig_ok
 
 
 def reset(mav: Any) -> None:

@@ -143,7 +143,7 @@ class FlyOptions:
     #: the service's default, every tick up to 400 vehicles). It is only recorded, never flown.
     lambda2_period_s: float | None = None
     #: The aircraft in this many child processes, in contiguous groups, stepped in parallel
-    #: (0: in this process). The same ports, messages and records, bit for bit
+    #: (0: in this process). The same messages and records, bit for bit
     #: (:mod:`swarm_guidance.service.fly_workers`); ``ClosedLoop.sim`` and ``.runner`` are then
     #: not in this process.
     aircraft_processes: int = 0
@@ -155,7 +155,8 @@ class FlyOptions:
     #: The aircraft of each process behind one UDP port, as behind a MAVLink router
     #: (``RunnerConfig.shared_port``): the service has one link per process, each carrying
     #: its aircraft's messages in datagrams of many packets. False: a port and a link per
-    #: aircraft, as one SITL instance each. The same records either way.
+    #: aircraft, as one SITL instance each. The same records either way, but with an uplink
+    #: budget, whose share for the service's heartbeats counts links.
     shared_port: bool = True
 
     def __post_init__(self) -> None:

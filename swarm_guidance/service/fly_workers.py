@@ -5,8 +5,9 @@ a :class:`~flight_sim.sim.FlightSim` and its :class:`~flight_sim.runner.SwarmRun
 ``io_divider`` steps at a time with the endpoints serviced in between. In-process the loop
 holds one group of every aircraft; with ``aircraft_processes = N`` the aircraft are split into
 ``N`` contiguous groups, each built and stepped by a child process (``python -m
-swarm_guidance.service.fly_workers``) on the same UDP ports as in-process: aircraft ``i``
-keeps ``base_port + 10 i``, its ground-station port and system id ``i + 1``.
+swarm_guidance.service.fly_workers``): aircraft ``i`` keeps its system id ``i + 1``, its
+ground-station port and its port ``base_port + 10 i`` (with ``FlyOptions.shared_port``, the
+default, a group's aircraft share the port of its first aircraft).
 
 The parent keeps the service and the clock. Per control period it tells every child to
 advance (:class:`AircraftWorkers`), the children step in parallel, and it waits until all
@@ -63,10 +64,12 @@ SERVE_PERIOD_S = 0.002
 SERVE_ROUNDS = 4
 
 #: Each aircraft socket's receive buffer in a child, bytes (the kernel caps it at
-#: net.core.rmem_max). Between two reads a socket gets what the service sends it in one tick
-#: (a few datagrams) and a service socket one datagram of at most 1 200 bytes each time its
-#: aircraft's endpoints are serviced (four a period at 20 Hz): the default buffer (212 992
-#: bytes) holds some 90 such, as in-process, so this is a margin, not a need.
+#: net.core.rmem_max). Between two reads a socket gets what the service sends on its link in
+#: one tick (one datagram of at most 1 200 bytes a few dozen aircraft: the tick batches its
+#: sends) and a service socket the datagrams of its aircraft's telemetry each time their
+#: endpoints are serviced (four times a period at 20 Hz, one datagram a few aircraft on a
+#: shared port): the default buffer (212 992 bytes) holds some 90 of the largest, so this is a
+#: margin, not a need.
 RCVBUF_BYTES = 1 << 20
 #: How long the parent waits for a child to start (imports, JSBSim models) or to advance, s.
 START_TIMEOUT_S = 120.0

@@ -20,6 +20,7 @@ and the setpoints run through their compiled equivalents in :mod:`swarm_guidance
 
 from __future__ import annotations
 
+import contextlib
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -866,7 +867,16 @@ class GuidanceService:
     # ------------------------------------------------------------------ the control tick
     def tick(self) -> TickRecord | None:
         """Read telemetry, compute and send setpoints. Returns the tick's record (or None
-        while no vehicle of the swarm has been heard yet)."""
+        while no vehicle of the swarm has been heard yet).
+
+        Everything the tick sends on a UDP link (its heartbeat, stream and mode requests,
+        setpoints) goes out together before :attr:`after_sends` (``MavLinks.batched``): a
+        few datagrams a link, not one a message."""
+        with contextlib.ExitStack() as sends:
+            sends.enter_context(self.links.batched())
+            return self._tick(sends)
+
+    def _tick(self, sends: contextlib.ExitStack) -> TickRecord | None:
         self.poll()
         now = self.clock()
         t_compute = time.perf_counter()
@@ -971,6 +981,7 @@ class GuidanceService:
                 mine_tracks, sp, mine, air, sub.R[:, 2], now
             )
         compute = (send_start if act.size else time.perf_counter()) - t_compute
+        sends.close()  # the tick's datagrams leave now
         if self.after_sends is not None:
             self.after_sends()  # the tick sends nothing more
         diag_s = 0.0
@@ -1115,7 +1126,7 @@ class GuidanceService:
         valid, bank, pitch = sp.valid.tolist(), sp.bank_rad.tolist(), sp.pitch_rad.tolist()
         speed, climb, alt = sp.airspeed_mps.tolist(), sp.climb_mps.tolist(), sp.altitude_m.tolist()
         air_l, alt_l, origin_alt = air.tolist(), alt_now.tolist(), float(self._ref[2])
-        with self.links.batched():  # a link's setpoints in one datagram (or a few)
+        with self.links.batched():  # within the tick's batch; on their own, batched too
             for j, (k, tr) in enumerate(zip(rows, tracks, strict=True)):
                 if not valid[k]:
                     self.counters.rejected_setpoints += 1

@@ -169,3 +169,100 @@ def test_a_changed_system_id_is_reached_under_its_new_id():
         assert c.set_mode(LOITER) is None
         assert runner.ignored()["other_sysid"] == before + 1
         c.close()
+
+
+def _signed_peer(port: int, key: bytes, clock_s: float) -> RawPeer:
+    """A signed ground station whose signing clock reads ``clock_s`` (s since the epoch)."""
+    peer = RawPeer(port, key=key)
+    peer.mav.signing.timestamp = int((clock_s - 1420070400) * 1e5)
+    peer.parser.signing.secret_key = key
+    peer.parser.signing.timestamp = peer.mav.signing.timestamp
+    return peer
+
+
+def test_each_aircraft_takes_up_a_signed_clients_clock_as_on_a_port_of_its_own():
+    """A ground station whose clock is 70 s ahead of the aircraft's (started later, or a
+    clock set differently): each aircraft's signatures move on to its clock, so the station
+    takes their telemetry as new streams that are not old."""
+    key = bytes(range(32))
+    with swarm(2, key=key, shared_port=True) as runner:
+        peer = _signed_peer(runner.ports[0].address[1], key, time.time() + 70.0)
+        try:
+            peer.send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            runner.run(0.1)
+            peer.datagrams()
+            runner.run(1.0)
+            got = [m for g in peer.datagrams() for m in peer.parser.parse_buffer(g) or []]
+        finally:
+            peer.close()
+    good = [m for m in got if m.get_type() != "BAD_DATA"]
+    assert [m for m in got if m.get_type() == "BAD_DATA"] == []
+    assert {m.get_srcSystem() for m in good if m.get_type() == "GLOBAL_POSITION_INT"} == {1, 2}
+
+
+def test_each_aircraft_keeps_its_own_replay_record():
+    """Two signed ground stations with the same ids and link id, the second's clock a second
+    behind: each commands its own aircraft. Each aircraft has seen only its own station's
+    stream, so both commands are taken (one record for the port would refuse the second)."""
+    key = bytes(range(32))
+    with swarm(2, key=key, shared_port=True) as runner:
+        port = runner.ports[0].address[1]
+        ahead = _signed_peer(port, key, time.time())
+        behind = _signed_peer(port, key, time.time() - 1.0)
+        try:
+            ahead.send(mav.MAVLink_command_long_message(
+                1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, CIRCLE, 0, 0, 0, 0, 0))  # fmt: skip
+            runner.run(0.1)
+            behind.send(mav.MAVLink_command_long_message(
+                2, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, CIRCLE, 0, 0, 0, 0, 0))  # fmt: skip
+            runner.run(0.1)
+        finally:
+            ahead.close()
+            behind.close()
+        assert [ap.mode for ap in runner.autopilots] == [CIRCLE, CIRCLE]
+        assert runner.ignored()["bad_signature"] == 0
+
+
+def test_a_second_client_gets_the_telemetry_too_and_takes_none_away():
+    """The service and a ground station on one shared port, as behind a router: both get
+    every aircraft's telemetry, whoever spoke last; an unsigned stranger on a signed port
+    gets nothing."""
+    key = bytes(range(32))
+    with swarm(2, key=key, shared_port=True) as runner:
+        port = runner.ports[0].address[1]
+        service = _signed_peer(port, key, time.time())
+        gcs = _signed_peer(port, key, time.time())
+        stranger = RawPeer(port)  # unsigned
+        try:
+            service.send(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3))
+            runner.run(0.1)
+            gcs.send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            stranger.send(mav.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3))
+            runner.run(0.1)
+            for p in (service, gcs, stranger):
+                p.datagrams()
+            runner.run(1.0)
+            seen = {}
+            for name, p in (("service", service), ("gcs", gcs), ("stranger", stranger)):
+                msgs = [m for g in p.datagrams() for m in p.parser.parse_buffer(g) or []]
+                seen[name] = {m.get_srcSystem() for m in msgs
+                              if m.get_type() == "GLOBAL_POSITION_INT"}  # fmt: skip
+        finally:
+            for p in (service, gcs, stranger):
+                p.close()
+        assert seen == {"service": {1, 2}, "gcs": {1, 2}, "stranger": set()}
+        assert runner.ignored()["bad_signature"] == 2  # its heartbeat, by each aircraft
+
+
+def test_a_closed_link_leaves_its_port():
+    with swarm(2, shared_port=True) as runner:
+        port = runner.ports[0]
+        runner.endpoints[0].close()
+        assert port.endpoints == [runner.endpoints[1]]
+        c = Client(runner, index=1)
+        before = runner.ignored()["other_sysid"]
+        c.conn.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_MODE, 0, 1, CIRCLE, 0, 0, 0, 0, 0)
+        c.advance(0.2)
+        assert runner.ignored()["other_sysid"] == before + 1
+        assert runner.autopilots[0].mode == LOITER
+        c.close()

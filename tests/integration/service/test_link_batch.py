@@ -112,10 +112,10 @@ def test_batched_packets_reach_each_peer_in_order_in_few_datagrams(msgs, key):
             p.close()
 
 
-def test_the_tick_sends_a_links_setpoints_in_one_datagram():
-    """A flown swarm of six on one port: each tick's setpoints for all six (attitude, speed,
-    altitude) reach it in one datagram, not one a message; what the service sends outside
-    its ticks' setpoints (its heartbeat) goes alone."""
+def test_the_tick_sends_what_it_sends_on_a_link_in_one_datagram():
+    """A flown swarm of six on one port: everything a tick sends the six (attitude, speed
+    and altitude setpoints, the heartbeat, stream requests) reaches it in one datagram, not
+    one a message."""
     from pathlib import Path
 
     from swarm_guidance.scenario import load_scenario
@@ -126,7 +126,11 @@ def test_the_tick_sends_a_links_setpoints_in_one_datagram():
     loop = ClosedLoop(sc, FlyOptions(base_port=free_base_port(sc.n_agents), tlog=False))
     try:
         port = loop.runner.ports[0]
-        loop.run(4.0)  # taken; the streams asked for and the unused ones stopped
+        loop.run(0.5)
+        # a datagram a tick, the first with the stream requests; the last tick's waits in
+        # the socket for the next period
+        assert port.datagrams == loop.ticks - 1
+        loop.run(3.5)  # taken; the streams asked for and the unused ones stopped
         d0, ticks0 = port.datagrams, loop.ticks
         sent0 = dict(loop.links.counters.sent)
         loop.run(2.0)
@@ -136,8 +140,7 @@ def test_the_tick_sends_a_links_setpoints_in_one_datagram():
         assert sent["SET_ATTITUDE_TARGET"] == ticks * sc.n_agents
         assert sent["COMMAND_INT"] > 0
         assert sent["SET_POSITION_TARGET_GLOBAL_INT"] > 0
-        alone = sent["HEARTBEAT"] + sent.get("COMMAND_LONG", 0)
         assert 1 <= sent["HEARTBEAT"] <= 3
-        assert port.datagrams - d0 == ticks + alone
+        assert port.datagrams - d0 == ticks
     finally:
         loop.close()
