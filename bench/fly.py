@@ -5,8 +5,9 @@ as ``swarm-guidance fly`` does), first ``warm_s`` simulated seconds (the service
 aircraft and loads its kernel), then ``seconds`` measured. Baselines in the same run: the same
 flight with every datagram decoded by pymavlink's own parser (the codec path before
 :mod:`mission.mavwire`), and the flight model alone (the same aircraft stepped with no MAVLink
-at all, the floor of any flown run); a note gives the same flight with a port and a service
-link per aircraft (``FlyOptions.shared_port = False``, the layout before round nine).
+at all, the floor of any flown run); notes give the flight with the aircraft behind one port
+(the default) against a port and a service link per aircraft (``FlyOptions.shared_port =
+False``, the layout before round nine), the two flown alternately in one process.
 """
 
 from __future__ import annotations
@@ -46,14 +47,11 @@ def _options(n: int, offset: float, processes: int = 0) -> Any:
                       aircraft_processes=processes)  # fmt: skip
 
 
-def _flight(n: int, warm_s: float, seconds: float, one_pass: bool,
-            shared_port: bool = True) -> dict[str, Any]:  # fmt: skip
-    from dataclasses import replace
-
+def _flight(n: int, warm_s: float, seconds: float, one_pass: bool) -> dict[str, Any]:
     from swarm_guidance.service.fly import ClosedLoop
 
     sc, offset = _scenario(n)
-    opts = replace(_options(n, offset), shared_port=shared_port)
+    opts = _options(n, offset)
     before = DatagramDecoder.one_pass_default
     DatagramDecoder.one_pass_default = one_pass
     try:
@@ -76,6 +74,37 @@ def _flight(n: int, warm_s: float, seconds: float, one_pass: bool,
     return {"wall_s": wall, "cpu_s": cpu, "sim_s": sim, "commanded": commanded,
             "tick_total_ms": float(np.median(total)) * 1e3,
             "tick_compute_ms": float(np.median(compute)) * 1e3}  # fmt: skip
+
+
+def _ports_ab(n: int, warm_s: float, seconds: float, segment_s: float = 0.5) -> dict[str, float]:
+    """The flight with the aircraft behind one port (``fly``'s default) and with a port and a
+    service link per aircraft, both in this process, flown in alternate segments of
+    ``segment_s`` (the machine's speed drifts within a minute): the wall time of each over
+    ``seconds``."""
+    from dataclasses import replace
+
+    from swarm_guidance.service.fly import ClosedLoop
+
+    sc, offset = _scenario(n)
+    loops = {}
+    try:
+        for shared in (True, False):
+            opts = replace(_options(n, offset), shared_port=shared)
+            loops[shared] = ClosedLoop(sc, opts)
+        for loop in loops.values():
+            loop.run(warm_s)
+        wall = dict.fromkeys(loops, 0.0)
+        rounds = max(1, round(seconds / segment_s))
+        for k in range(rounds):
+            for shared in ((True, False) if k % 2 else (False, True)):
+                t0 = time.perf_counter()
+                loops[shared].run(segment_s)
+                wall[shared] += time.perf_counter() - t0
+    finally:
+        for loop in loops.values():
+            loop.close()
+    sim = rounds * segment_s
+    return {"shared": sim / wall[True], "per_aircraft": sim / wall[False]}
 
 
 def _model_only(n: int, seconds: float) -> float:
@@ -129,7 +158,7 @@ def case_fly(n: int, seconds: float, warm_s: float = 3.0) -> Result:
     flight model alone, all in this run."""
     new = _flight(n, warm_s, seconds, one_pass=True)
     old = _flight(n, warm_s, seconds, one_pass=False)
-    each = _flight(n, warm_s, seconds, one_pass=True, shared_port=False)
+    ports = _ports_ab(n, warm_s, seconds)
     model = _model_only(n, seconds)
     target = 10.0 if n <= 45 else 1.0
     r = Result(f"fly, {n} aircraft", n, new["sim_s"], new["wall_s"], old["wall_s"],
@@ -139,7 +168,10 @@ def case_fly(n: int, seconds: float, warm_s: float = 3.0) -> Result:
     r.extra["real_time_cpu"] = round(new["sim_s"] / new["cpu_s"], 2)
     r.extra["real_time_pymavlink_parser"] = round(old["sim_s"] / old["wall_s"], 2)
     r.extra["real_time_model_only"] = round(new["sim_s"] / model, 2)
-    r.extra["real_time_port_per_aircraft"] = round(each["sim_s"] / each["wall_s"], 2)
+    # the two layouts flown alternately, 0.5 s at a time
+    r.extra["real_time_shared_port_alternated"] = round(ports["shared"], 2)
+    r.extra["real_time_port_per_aircraft_alternated"] = round(ports["per_aircraft"], 2)
+    r.extra["shared_port_speedup"] = round(ports["shared"] / ports["per_aircraft"], 3)
     r.extra["model_share_of_wall"] = round(model / new["wall_s"], 3)
     r.extra["tick_total_ms"] = round(new["tick_total_ms"], 2)
     r.extra["tick_compute_ms"] = round(new["tick_compute_ms"], 2)
