@@ -25,7 +25,7 @@ import hashlib
 import math
 import socket
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Container, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -49,7 +49,7 @@ from flight_sim.autopilot import (
 from flight_sim.streams import StreamSchedule
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
-from mission.mavwire import DatagramDecoder, FramePlan, frame_plan, signature_verdict
+from mission.mavwire import DatagramDecoder, FramePlan, accepts, frame_plan
 
 Address = tuple[str, int]
 _Replies = list[mission_protocol.ProtocolMessage]
@@ -182,7 +182,8 @@ MAX_DATAGRAM = 1200
 
 SHARED_RCVBUF_BYTES = 4 << 20
 """Receive buffer asked for a :class:`SharedPort`'s socket, bytes (the kernel caps it at
-net.core.rmem_max, 212 992 on a stock kernel: some 500 small datagrams on loopback)."""
+net.core.rmem_max; 212 992 on a stock kernel hold some 250 small datagrams on loopback, some
+90 of 1 200 bytes)."""
 
 CLIENT_TIMEOUT_S = 30.0
 """A :class:`SharedPort` stops sending to a client it has not heard from for this long while
@@ -313,11 +314,11 @@ class SharedPort:
     endpoint it is for (its ``target_system``; a message without one, or with 0, to every
     endpoint), which handles it at its next :meth:`MavlinkEndpoint.poll`. With a signing key
     each endpoint judges the signature of what it is given with its own signing state, as on
-    a port of its own. What the endpoints send goes to every client an endpoint took a
-    message from (:meth:`live_clients`, as a router forwards to all its clients; a port of
-    its own sends to the address heard last), gathered per address, and leaves at
-    :meth:`flush`, several endpoints' packets in one datagram of
-    at most :data:`MAX_DATAGRAM` bytes.
+    a port of its own. An endpoint sends once it has taken a message, as on a port of its
+    own, but to every client an endpoint took a message from (:meth:`live_clients`, as a
+    router forwards to all its clients; a port of its own sends to the address heard last),
+    gathered per address, and it leaves at :meth:`flush`, several endpoints' packets in one
+    datagram of at most :data:`MAX_DATAGRAM` bytes.
 
     Messages are given out as they are read: a datagram that changes an aircraft's
     SYSID_THISMAV and then addresses it by its new id has the second message counted as for
@@ -385,11 +386,7 @@ class SharedPort:
     def _heard(self, addr: Address) -> None:
         now = time.monotonic()
         clients = self.clients
-        if addr not in clients:  # a new client: every aircraft not yet listening answers it
-            for each in self.endpoints:
-                if each.peer is None:
-                    each.peer = addr
-        else:
+        if addr in clients:
             del clients[addr]  # kept in the order last heard
         clients[addr] = now
         while len(clients) > MAX_CLIENTS:
@@ -399,9 +396,10 @@ class SharedPort:
             del clients[a]
         self._live = list(clients)
 
-    def read(self) -> int:
+    def read(self, cut: Container[MavlinkEndpoint] = ()) -> int:
         """Take every datagram waiting and hand its messages to their endpoints; returns how
-        many datagrams."""
+        many datagrams. What is for an endpoint in ``cut`` (a link cut, in a test of link
+        loss) is thrown away unread, as its own socket's datagrams would be."""
         n = 0
         by_id = self._by_id
         looked = False  # the id map looked at again in this read (a miss)
@@ -427,7 +425,8 @@ class SharedPort:
                 target = getattr(msg, "target_system", 0)
                 if not target:
                     for each in self.endpoints:
-                        heard = self._give(each, msg, addr) or heard
+                        if each not in cut:
+                            heard = self._give(each, msg, addr) or heard
                     continue
                 ep = None if by_id is None else by_id.get(target)
                 if (ep is None or ep.ap.system_id != target) and not looked:
@@ -437,7 +436,7 @@ class SharedPort:
                     ep = by_id.get(target)
                 if ep is None or ep.ap.system_id != target:
                     self.other_system += 1
-                else:
+                elif ep not in cut:
                     heard = self._give(ep, msg, addr) or heard
             if heard:
                 self._heard(addr)
@@ -446,12 +445,9 @@ class SharedPort:
     @staticmethod
     def _give(ep: MavlinkEndpoint, msg: Any, addr: Address) -> bool:
         """Put ``msg`` in ``ep``'s inbox if ``ep`` takes it (its signature); whether it did."""
-        if ep.signed:
-            accept, _ = signature_verdict(ep.mav, msg.get_msgbuf(), msg.get_msgId(),
-                                          msg.get_srcSystem(), msg.get_srcComponent())  # fmt: skip
-            if not accept:
-                ep.ap.counters.rejected_signature += 1
-                return False
+        if ep.signed and not accepts(ep.mav, msg):
+            ep.ap.counters.rejected_signature += 1
+            return False
         ep.inbox.append((msg, addr))
         return True
 
@@ -473,7 +469,7 @@ class SharedPort:
             if out:
                 with contextlib.suppress(OSError):  # nobody listening there (yet)
                     self.sock.sendto(out, addr)
-                out.clear()
+        self._out = {}  # an address a client no longer has is not kept
 
 
 class MavlinkEndpoint:

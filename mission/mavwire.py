@@ -205,7 +205,12 @@ class DatagramDecoder:
         mav = self.mav
         reset(mav)
         try:
-            return list(mav.parse_buffer(data) or [])
+            msgs = list(mav.parse_buffer(data) or [])
+            if mav.signing.secret_key is not None:  # unknown ids skip pymavlink's check
+                msgs = [mavlink.MAVLink_bad_data(m.get_msgbuf(), "Invalid signature")
+                        if isinstance(m, mavlink.MAVLink_unknown) and not accepts(mav, m)
+                        else m for m in msgs]  # fmt: skip
+            return msgs
         finally:
             self.leftover = len(mav.buf) > mav.buf_index
             reset(mav)
@@ -241,6 +246,21 @@ def signature_verdict(mav: Any, msgbuf: bytes | bytearray, msg_id: int, src_sys:
     if not accept:
         mav.total_receive_errors += 1
     return accept, sig_ok
+
+
+def accepts(mav: Any, msg: Any) -> bool:
+    """:func:`signature_verdict` of a decoded message, its id and source read from its frame
+    (``msg.get_msgbuf()``): for a message pymavlink's parser returned without judging its
+    signature (an id the dialect does not know comes back before the check), or one decoded
+    without the key."""
+    buf = msg.get_msgbuf()
+    if len(buf) >= 10 and buf[0] == _V2:
+        src, comp, msg_id = buf[5], buf[6], buf[7] | (buf[8] << 8) | (buf[9] << 16)
+    elif len(buf) >= 6:
+        src, comp, msg_id = buf[3], buf[4], buf[5]
+    else:
+        return False
+    return signature_verdict(mav, buf, msg_id, src, comp)[0]
 
 
 def reset(mav: Any) -> None:

@@ -104,9 +104,10 @@ class AircraftGroup:
         eps = r.endpoints[lo:hi]
         gcs = r.gcs_endpoints[lo:hi]
         ready = self.ready(lo, hi)
+        cut_eps = {r.endpoints[i] for i in cut if 0 <= i < len(r.endpoints)}
         for port in r.ports:  # a shared port's messages wait in their endpoints' inboxes
             if port.fileno() in ready:
-                port.read()
+                port.read(cut_eps)
         for i, ep in enumerate(eps, lo):
             if ep.shared is not None:
                 if i in cut:

@@ -266,3 +266,39 @@ def test_a_closed_link_leaves_its_port():
         assert runner.ignored()["other_sysid"] == before + 1
         assert runner.autopilots[0].mode == LOITER
         c.close()
+
+
+def _unknown_frame(sysid: int) -> bytes:
+    """An unsigned MAVLink 2 frame of a message id the dialect does not know (pymavlink
+    returns such a frame before it looks at a signature)."""
+    payload = bytes(8)
+    msg_id = 0x0ABCDE
+    head = bytes((0xFD, len(payload), 0, 0, 0, sysid, 190,
+                  msg_id & 0xFF, (msg_id >> 8) & 0xFF, msg_id >> 16))  # fmt: skip
+    return head + payload + b"\x00\x00"
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_an_unsigned_message_of_an_unknown_id_takes_nothing_on_a_signed_link(shared):
+    key = bytes(range(32))
+    with swarm(1, key=key, shared_port=shared) as runner:
+        port = runner.endpoints[0].address[1]
+        service = _signed_peer(port, key, time.time())
+        stranger = RawPeer(port)
+        try:
+            service.send(mav.MAVLink_heartbeat_message(18, 8, 0, 0, 0, 3))
+            runner.run(0.2)
+            stranger.sock.sendto(_unknown_frame(255), stranger.to)
+            runner.run(0.1)
+            service.datagrams()
+            stranger.datagrams()
+            runner.run(1.0)
+            to_service = [m for g in service.datagrams() for m in service.parser.parse_buffer(g)
+                          or [] if m.get_type() == "GLOBAL_POSITION_INT"]  # fmt: skip
+            to_stranger = stranger.datagrams()
+        finally:
+            service.close()
+            stranger.close()
+        assert to_stranger == []
+        assert 8 <= len(to_service) <= 12
+        assert runner.ignored()["bad_signature"] == 1

@@ -31,15 +31,16 @@ THESIS = Path(__file__).resolve().parents[3] / "scenarios" / "thesis"
 
 def _flight(name: str, processes: int, port: int, seconds: float = 5.0,
             gcs_port: int | None = None, key: bytes | None = None,
-            early: bool = False, shared: bool = True):  # fmt: skip
-    """A short flight; aircraft 2's link is cut from 2 to 3 s. Returns the run and every
-    aircraft's own state after every tick."""
+            early: bool = False, shared: bool = True,
+            cut_s: tuple[float, float] = (2.0, 3.0)):  # fmt: skip
+    """A short flight; aircraft 2's link is cut from 2 to 3 s (``cut_s``). Returns the run and
+    every aircraft's own state after every tick."""
     sc = load_scenario(THESIS / name)
     states = []
 
     def on_tick(loop, rec):
         t = loop.time_s
-        if 2.0 <= t < 3.0:
+        if cut_s[0] <= t < cut_s[1]:
             loop.cut.add(2)
         else:
             loop.cut.discard(2)
@@ -107,23 +108,27 @@ def test_aircraft_flown_in_blocks_give_the_same_records(monkeypatch):
     assert differences(whole.recorder.rows, blocks.recorder.rows) == []
 
 
-@pytest.mark.parametrize(("processes", "gcs", "key", "blocks"),
-                         [(0, 25765, bytes(range(32)), False), (2, None, None, False),
-                          (0, None, None, True)])  # fmt: skip
+@pytest.mark.parametrize(("processes", "gcs", "key", "blocks", "cut_s"),
+                         [(0, 25765, bytes(range(32)), False, (2.0, 3.0)),
+                          (2, None, None, False, (2.0, 3.0)),
+                          (0, None, None, True, (2.0, 3.0)),
+                          (0, None, bytes(range(32)), False, (0.0, 3.0))])  # fmt: skip
 def test_one_port_per_process_gives_the_records_of_a_port_per_aircraft(
-    monkeypatch, processes, gcs, key, blocks
+    monkeypatch, processes, gcs, key, blocks, cut_s
 ):
     """The aircraft of each process behind one port (the default) against a port and a
     service link each, with a link cut: in-process signed with ground-station links, in two
-    workers, and in blocks of one. The same trajectories, aircraft states and records, bit for
-    bit."""
+    workers, in blocks of one, and signed with the link cut from the start (the aircraft
+    hears the service only when the cut ends). The same trajectories, aircraft states and
+    records, bit for bit."""
     import flight_sim.sim
 
     if blocks:
         monkeypatch.setattr(flight_sim.sim, "BLOCK_AIRCRAFT", 1)
-    one, one_states = _flight("3d-run1.toml", processes, 25760, gcs_port=gcs, key=key)
+    one, one_states = _flight("3d-run1.toml", processes, 25760, gcs_port=gcs, key=key,
+                              cut_s=cut_s)  # fmt: skip
     each, each_states = _flight("3d-run1.toml", processes, 25760, gcs_port=gcs, key=key,
-                                shared=False)  # fmt: skip
+                                shared=False, cut_s=cut_s)  # fmt: skip
     assert one.ticks == each.ticks == 100
     assert one.active.any()
     n = one.scenario.n_agents

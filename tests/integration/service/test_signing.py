@@ -311,3 +311,26 @@ def test_with_another_passphrase_the_service_hears_nothing(tmp_path):
     assert "waiting for vehicles" in text
     assert not any(s.startswith("t=") for _, s in serve_lines), text[-2000:]  # no status table
     assert not (out / "trajectory.npz").exists()  # nothing was ever recorded
+
+
+def test_an_unsigned_message_of_an_unknown_id_is_dropped_on_a_signed_link():
+    """pymavlink returns a frame of an id its dialect does not know before it looks at the
+    signature: on a signed link the service judges it all the same."""
+    links = MavLinks(["udpin:127.0.0.1:0"], signing_key=bytes(range(32)))
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        msg_id = 0x0ABCDE
+        frame = bytes((0xFD, 8, 0, 0, 0, 7, 1, msg_id & 0xFF, (msg_id >> 8) & 0xFF,
+                       msg_id >> 16)) + bytes(8) + b"\x00\x00"  # fmt: skip
+        tx.sendto(frame, links.conns[0].port.getsockname())
+        got: list[Any] = []
+        deadline = time.monotonic() + 2.0
+        while not links.counters.dropped and time.monotonic() < deadline:
+            got += links.poll()
+            time.sleep(0.01)
+        assert got == []
+        assert links.counters.dropped["bad signature"] == 1
+        assert 7 not in links.route
+    finally:
+        tx.close()
+        links.close()
