@@ -21,11 +21,12 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import hashlib
 import math
 import socket
 import time
-from collections.abc import Callable, Container, Sequence
+from collections.abc import Callable, Container, Iterator, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -49,7 +50,14 @@ from flight_sim.autopilot import (
 from flight_sim.streams import StreamSchedule
 from mission import protocol as mission_protocol
 from mission.frames import euler_to_quaternion
-from mission.mavwire import DatagramDecoder, FramePlan, accepts, frame_plan
+from mission.mavwire import (
+    MAX_DATAGRAM,
+    DatagramDecoder,
+    Datagrams,
+    FramePlan,
+    accepts,
+    frame_plan,
+)
 
 Address = tuple[str, int]
 _Replies = list[mission_protocol.ProtocolMessage]
@@ -177,8 +185,6 @@ class _Telemetry(NamedTuple):
     throttle: float
 
 
-MAX_DATAGRAM = 1200
-"""Bytes of MAVLink packets gathered into one UDP datagram at most (below common MTUs)."""
 
 SHARED_RCVBUF_BYTES = 4 << 20
 """Receive buffer asked for a :class:`SharedPort`'s socket, bytes (the kernel caps it at
@@ -305,6 +311,18 @@ class SharedMission:
         return replies
 
 
+def _waiting(sock: socket.socket) -> Iterator[tuple[bytes, Address]]:
+    """Every datagram waiting on a non-blocking ``sock``, with its sender."""
+    while True:
+        try:
+            data, addr = sock.recvfrom(65535)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:
+            return  # e.g. ICMP port unreachable reported on a later call
+        yield data, addr
+
+
 class SharedPort:
     """One UDP port for the first links of several aircraft, as a MAVLink router or a mesh
     radio puts many vehicles on one link: a ground service talks to all of them through one
@@ -352,7 +370,7 @@ class SharedPort:
         #: Each client heard (its address) and when, ``time.monotonic()``, the newest last.
         self.clients: dict[Address, float] = {}
         self._live: list[Address] = []
-        self._out: dict[Address, bytearray] = {}
+        self._out: dict[Address, Datagrams] = {}
         self.datagrams = 0
         """Datagrams read."""
         self.bad_bytes = 0
@@ -403,13 +421,7 @@ class SharedPort:
         n = 0
         by_id = self._by_id
         looked = False  # the id map looked at again in this read (a miss)
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break  # e.g. ICMP port unreachable reported on a later call
+        for data, addr in _waiting(self.sock):
             n += 1
             self.datagrams += 1
             try:
@@ -455,20 +467,18 @@ class SharedPort:
         """Send ``data`` (one endpoint's packets) to ``addr`` at the next :meth:`flush`."""
         out = self._out.get(addr)
         if out is None:
-            out = self._out[addr] = bytearray()
-        elif out and len(out) + len(data) > MAX_DATAGRAM:
-            with contextlib.suppress(OSError):
-                self.sock.sendto(out, addr)
-            out.clear()
-        out += data
+            out = self._out[addr] = Datagrams(functools.partial(self._sendto, addr=addr))
+        out.add(data)
+
+    def _sendto(self, datagram: bytes, addr: Address) -> None:
+        with contextlib.suppress(OSError):  # nobody listening there (yet)
+            self.sock.sendto(datagram, addr)
 
     def flush(self) -> None:
         """Send what was queued, one datagram per address (or more, each of at most
         :data:`MAX_DATAGRAM` bytes)."""
-        for addr, out in self._out.items():
-            if out:
-                with contextlib.suppress(OSError):  # nobody listening there (yet)
-                    self.sock.sendto(out, addr)
+        for out in self._out.values():
+            out.flush()
         self._out = {}  # an address a client no longer has is not kept
 
 
@@ -584,13 +594,7 @@ class MavlinkEndpoint:
                 self.flush()  # replies go out with the port's next flush
             return n
         n = 0
-        while True:
-            try:
-                data, addr = self.sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                break
-            except OSError:
-                break  # e.g. ICMP port unreachable reported on a later call
+        for data, addr in _waiting(self.sock):
             n += 1
             self.handle_datagram(data, addr, now_s)
         if n:

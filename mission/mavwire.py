@@ -219,6 +219,32 @@ class DatagramDecoder:
     """Whether the last datagram that took pymavlink's parser ended in a partial frame."""
 
 
+MAX_DATAGRAM = 1200
+"""Bytes of MAVLink packets gathered into one UDP datagram at most (below common MTUs, as
+ArduPilot's own datagrams): flight-sim's endpoints and the service's batches alike."""
+
+
+class Datagrams:
+    """Packets for one destination gathered into datagrams of at most :data:`MAX_DATAGRAM`
+    bytes: ``send(datagram)`` takes each one that is full, and the last at :meth:`flush`."""
+
+    __slots__ = ("_buf", "_send")
+
+    def __init__(self, send: Callable[[bytes], object]) -> None:
+        self._buf = bytearray()
+        self._send = send
+
+    def add(self, packet: bytes) -> None:
+        if self._buf and len(self._buf) + len(packet) > MAX_DATAGRAM:
+            self.flush()
+        self._buf += packet
+
+    def flush(self) -> None:
+        if self._buf:
+            self._send(bytes(self._buf))
+            self._buf.clear()
+
+
 def signature_verdict(mav: Any, msgbuf: bytes | bytearray, msg_id: int, src_sys: int,
                       src_comp: int) -> tuple[bool, bool]:  # fmt: skip
     """Whether ``mav`` (which holds a signing key) accepts the frame ``msgbuf``, and whether

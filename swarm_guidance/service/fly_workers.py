@@ -104,10 +104,11 @@ class AircraftGroup:
         eps = r.endpoints[lo:hi]
         gcs = r.gcs_endpoints[lo:hi]
         ready = self.ready(lo, hi)
-        cut_eps = {r.endpoints[i] for i in cut if 0 <= i < len(r.endpoints)}
-        for port in r.ports:  # a shared port's messages wait in their endpoints' inboxes
-            if port.fileno() in ready:
-                port.read(cut_eps)
+        if r.ports:  # a shared port's messages wait in their endpoints' inboxes
+            cut_eps = {r.endpoints[i] for i in cut if 0 <= i < len(r.endpoints)}
+            for port in r.ports:
+                if port.fileno() in ready:
+                    port.read(cut_eps)
         for i, ep in enumerate(eps, lo):
             if ep.shared is not None:
                 if i in cut:

@@ -32,9 +32,8 @@ from swarm_guidance.errors import SwarmGuidanceError
 
 #: Receive buffer asked for on UDP links (the kernel may cap it at net.core.rmem_max).
 RECV_BUFFER_BYTES = 4 * 1024 * 1024
-#: Bytes of MAVLink packets :meth:`MavLinks.batched` gathers into one UDP datagram at most
-#: (below common MTUs, as flight-sim's and ArduPilot's own datagrams).
-MAX_DATAGRAM_BYTES = 1200
+#: Bytes of MAVLink packets :meth:`MavLinks.batched` gathers into one UDP datagram at most.
+MAX_DATAGRAM_BYTES = mavwire.MAX_DATAGRAM
 
 
 class LinkError(SwarmGuidanceError, ConnectionError):
@@ -202,9 +201,8 @@ class MavLinks:
         self.source_system = source_system
         self.signed = signing_key is not None
         self.source_component = source_component
-        #: Per UDP link, the packets :meth:`batched` holds back and what takes them (None:
-        #: not batching).
-        self._batch: dict[int, tuple[bytearray, Callable[[bytes], None]]] | None = None
+        #: Per UDP link, the packets :meth:`batched` holds back (None: not batching).
+        self._batch: dict[int, mavwire.Datagrams] | None = None
 
     @contextlib.contextmanager
     def batched(self) -> Iterator[None]:
@@ -221,9 +219,8 @@ class MavLinks:
             yield
         finally:
             batch, self._batch = self._batch, None
-            for k, (buf, _) in batch.items():
-                if buf:
-                    self.conns[k].write(bytes(buf))
+            for held in batch.values():
+                held.flush()
 
     def _batch_writer(self, k: int) -> Callable[[bytes], None] | None:
         """What :meth:`send` gives link ``k``'s packet to while batching (None: the link)."""
@@ -231,21 +228,12 @@ class MavLinks:
         if batch is None:
             return None
         held = batch.get(k)
-        if held is not None:
-            return held[1]
-        conn = self.conns[k]
-        if not isinstance(conn, mavutil.mavudp):
-            return None
-        buf = bytearray()
-
-        def write(packet: bytes) -> None:
-            if buf and len(buf) + len(packet) > MAX_DATAGRAM_BYTES:
-                conn.write(bytes(buf))
-                buf.clear()
-            buf.extend(packet)
-
-        batch[k] = (buf, write)
-        return write
+        if held is None:
+            conn = self.conns[k]
+            if not isinstance(conn, mavutil.mavudp):
+                return None
+            held = batch[k] = mavwire.Datagrams(conn.write)
+        return held.add
 
     def poll(self) -> list[Any]:
         """All messages waiting on every link (decoded, good ones only), link by link, each
